@@ -34,7 +34,15 @@ from problem.identification import identification_layout, true_theta_of
 from problem.setup import shared_setup
 from problem.spec import IdentificationSpec
 
-__all__ = ["GNSetup", "build_gn", "record_noise_std", "run_gn"]
+__all__ = [
+    "GNSetup",
+    "build_gn",
+    "gn_journal",
+    "gn_run_config",
+    "record_noise_std",
+    "run_gn",
+    "write_gn_result",
+]
 
 DEFAULT_FORCE_STD_N = 1.0  # N, raw noise std of a record that does not say
 
@@ -155,13 +163,19 @@ def build_gn(
     return GNSetup(spec, problem, layout, factory, truth, key)
 
 
-def run_gn(gn: GNSetup, evaluator, config: dict | None, out: str):
-    """Run Gauss-Newton and write ``out``; returns the :class:`inverse.gauss_newton.GNResult`."""
-    cfg = GNConfig.from_dict((config or {}).get("gn", {}))
+def gn_run_config(config: dict | None) -> GNConfig:
+    """The :class:`~inverse.gauss_newton.GNConfig` of an identification config (its ``gn``)."""
+    return GNConfig.from_dict((config or {}).get("gn", {}))
+
+
+def gn_journal(gn: GNSetup, cfg: GNConfig, out: str | Path) -> tuple[Path, str]:
+    """(journal folder beside ``out``, run key) of a GN run: the windows' journals live there."""
     out = Path(out)
-    journal_dir = out.with_name(f"{out.stem}.gn-journal")
-    key = run_key(base=gn.key, config=cfg.to_dict())
-    result = identify_gn(gn.problem, evaluator, config=cfg, journal_dir=journal_dir, key=key)
+    return out.with_name(f"{out.stem}.gn-journal"), run_key(base=gn.key, config=cfg.to_dict())
+
+
+def write_gn_result(gn: GNSetup, result, cfg: GNConfig, key: str, out: str | Path) -> None:
+    """Write the GN result file ``out`` (``catenary_kind = identify-gn``) atomically."""
     from inverse.identify import software_version
 
     ds = gn_dataset(result, gn.problem, truth=gn.truth)
@@ -170,5 +184,13 @@ def run_gn(gn: GNSetup, evaluator, config: dict | None, out: str):
         case=gn.layout.case_name, software_version=software_version(), run_key=key,
         config=str(cfg.to_dict()), spec=gn.spec.to_json(),
     )  # fmt: skip
-    write_dataset_atomic(ds, out)
+    write_dataset_atomic(ds, Path(out))
+
+
+def run_gn(gn: GNSetup, evaluator, config: dict | None, out: str):
+    """Run Gauss-Newton and write ``out``; returns the :class:`inverse.gauss_newton.GNResult`."""
+    cfg = gn_run_config(config)
+    journal_dir, key = gn_journal(gn, cfg, out)
+    result = identify_gn(gn.problem, evaluator, config=cfg, journal_dir=journal_dir, key=key)
+    write_gn_result(gn, result, cfg, key, out)
     return result

@@ -1,0 +1,281 @@
+"""Gauss-Newton window by window: the steps of :func:`inverse.gauss_newton.identify_gn` as
+separate calls, so that a Prefect task can run each (``flows.identify``).
+
+:func:`gn_steps` lists the steps of a run (``static-w0``, ... when surveys are fitted first,
+``w0``, ``w1``, ..., and ``final``, the joint posterior over all parameters after several
+windows); :class:`GNWindowRun` runs them in order from the public calls
+:func:`~inverse.gauss_newton.solve_window` and :func:`~inverse.gauss_newton.jacobian_at`, with
+the journals of :func:`problem.gn.run_gn` (same files, same keys: a windowed run replays a
+direct one and vice versa), and writes the same ``identify.nc``. A step that fails leaves the
+run's state at the step's start; running the step again replays its journal. No Prefect here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from inverse.gauss_newton import (
+    GNConfig,
+    GNProblem,
+    GNResult,
+    WindowResult,
+    jacobian_at,
+    solve_window,
+)
+from inverse.gn_parameters import windows_of
+from inverse.posterior import (
+    at_bound,
+    block_fit,
+    identifiability,
+    laplace_covariance,
+    weakest_directions,
+)
+from inverse.replay import EvaluationCounts, ReplayingEvaluator
+from inverse.residuals import ObservationSet
+from problem.gn import GNSetup, gn_journal, gn_run_config, write_gn_result
+
+__all__ = ["GNStep", "GNWindowRun", "gn_steps"]
+
+
+@dataclass(frozen=True)
+class GNStep:
+    """One step of a windowed GN run.
+
+    label : journal part (``static-w0``, ``w0``, ``final``), as in ``identify_gn``.
+    stage : ``"static"`` (static data only), ``"all"`` (all data) or ``"joint"`` (the joint
+        posterior after several windows: one Jacobian over all parameters, no iteration).
+    spans : spans whose parameters the step frees.
+    """
+
+    label: str
+    stage: str
+    spans: tuple[int, ...]
+
+    @property
+    def task_name(self) -> str:
+        """``window-03``, ``window-03-04`` (first and last span), ``static-window-03``,
+        ``joint-posterior``."""
+        if self.stage == "joint":
+            return "joint-posterior"
+        a, b = self.spans[0], self.spans[-1]
+        name = f"window-{a:02d}" if a == b else f"window-{a:02d}-{b:02d}"
+        return f"static-{name}" if self.stage == "static" else name
+
+
+def gn_steps(problem: GNProblem, cfg: GNConfig) -> list[GNStep]:
+    """The steps of ``identify_gn`` for ``problem`` and ``cfg``, in order."""
+    par, obs = problem.parameters, problem.observations
+    plan = windows_of(sorted(set(par.span.tolist())), cfg.window_size, cfg.window_overlap)
+    steps = []
+    has_static = any(not o.dynamic for o in obs.observations)
+    if cfg.static_first and has_static and obs.dynamic:
+        steps += [GNStep(f"static-w{k}", "static", w) for k, w in enumerate(plan)]
+    steps += [GNStep(f"w{k}", "all", w) for k, w in enumerate(plan)]
+    if len(plan) > 1:
+        steps.append(GNStep("final", "joint", tuple(sorted({s for w in plan for s in w}))))
+    return steps
+
+
+def _key(theta) -> bytes:
+    return np.ascontiguousarray(theta, dtype=float).tobytes()
+
+
+class _Observing(ReplayingEvaluator):
+    """A ReplayingEvaluator that keeps the complete (not restarted, not truncated) results of
+    the current journal, by parameter vector, and the first of them."""
+
+    def use_journal(self, journal) -> None:
+        super().use_journal(journal)
+        self.complete: dict[bytes, object] = {}
+        self.first_complete = None
+
+    def map(self, requests):
+        out = super().map(requests)
+        for req, res in zip(requests, out, strict=True):
+            if req.restart_x is None and req.stop_x is None:
+                self.complete[_key(req.theta)] = res
+                if self.first_complete is None:
+                    self.first_complete = res
+        return out
+
+
+def _nuisance_prior(obs: ObservationSet):
+    q = obs.nuisances
+    return tuple(
+        np.array([getattr(n, a) for n in q], dtype=float)
+        for a in ("initial", "prior_std", "lower", "upper")
+    )
+
+
+def _objective(problem: GNProblem, theta, nuisance, residual_w) -> float:
+    par = problem.parameters
+    q0, qs, _, _ = _nuisance_prior(problem.observations)
+    prior = (np.asarray(theta) - par.prior_mean) / par.prior_std
+    nres = (np.asarray(nuisance) - q0) / qs
+    return float(residual_w @ residual_w + prior @ prior + nres @ nres)
+
+
+def _fit_summary(obs: ObservationSet, residual_w, difference, nu) -> dict:
+    """chi2 (total and per block), chi2/nu with the given nu per block, residual RMS per block."""
+    chi2 = [float(residual_w[s] @ residual_w[s]) for s in obs.block_slices]
+    rms = [float(np.sqrt(np.mean(difference[s] ** 2))) for s in obs.block_slices]
+    return {
+        "chi2": float(sum(chi2)),
+        "chi2_per_nu": float(sum(chi2) / max(float(np.sum(nu)), 1e-12)),
+        "block_chi2_per_nu": [c / max(float(n), 1e-12) for c, n in zip(chi2, nu, strict=True)],
+        "block_residual_rms": rms,
+    }
+
+
+class GNWindowRun:
+    """A Gauss-Newton run of ``gn`` step by step (rank 0; the evaluator may span MPI ranks).
+
+    Call :meth:`run_step` for each of :attr:`steps` in order, then :meth:`finish`. The state
+    (parameters, nuisances, finished windows) advances only when a step succeeds.
+    """
+
+    def __init__(self, gn: GNSetup, evaluator, config: dict | None, out: str | Path):
+        self.gn = gn
+        self.cfg = gn_run_config(config)
+        self.out = Path(out)
+        self.journal_dir, self.key = gn_journal(gn, self.cfg, self.out)
+        self.ev = _Observing(evaluator)
+        par = gn.problem.parameters
+        self.theta = par.prior_mean.copy()
+        self.nuisance = gn.problem.observations.initial_nuisance()
+        self.windows: list[WindowResult] = []
+        self.final_windows: list[WindowResult] = []
+        self.joint: dict | None = None
+        self.steps = gn_steps(gn.problem, self.cfg)
+
+    def _problem_of(self, step: GNStep) -> GNProblem:
+        if step.stage != "static":
+            return self.gn.problem
+        static = [o for o in self.gn.problem.observations.observations if not o.dynamic]
+        return GNProblem(self.gn.problem.parameters, ObservationSet(static))
+
+    def run_step(self, step: GNStep) -> dict:
+        """Run ``step`` (its journal replayed); returns its record (JSON-able; chi2/nu and
+        residual RMS per block before and after, counts, wall time in s, parameters changed)."""
+        from inverse.store import Journal, run_key
+
+        t0 = time.perf_counter()
+        path = self.journal_dir / f"gn-{self.key[:16]}-{step.label}.jsonl"
+        self.ev.use_journal(Journal(path, run_key(run=self.key, part=step.label)))
+        before_counts = self.ev.counts.to_dict()
+        problem = self._problem_of(step)
+        obs = problem.observations
+        par = problem.parameters
+        if step.stage == "joint":
+            record = self._joint(problem, t0, before_counts)
+        else:
+            q_start = None if step.stage == "static" else self.nuisance
+            theta_start = par.clip(self.theta)
+            w = solve_window(problem, self.ev, step.spans, self.theta, q_start, self.cfg)
+            w.stage = step.stage
+            q_before = obs.initial_nuisance() if q_start is None else q_start
+            r0 = self.ev.first_complete
+            d0 = obs.predict(r0, q_before) - obs.observed
+            fit = block_fit(w.jacobian_w, w.residual_w, w.difference, w.covariance,
+                            obs.block_slices)  # fmt: skip
+            moved = np.flatnonzero(w.theta != theta_start)
+            record = {
+                "before": _fit_summary(obs, obs.whiten(d0), d0, fit.nu),
+                "after": _fit_summary(obs, w.residual_w, w.difference, fit.nu),
+                "iterations": w.iterations,
+                "accepted_fraction": w.accepted_fraction,
+                "swaps_accepted": w.swaps_accepted,
+                "stop_reason": w.stop_reason,
+                "changed": [par.names[i] for i in moved],
+                "max_change_m": float(np.max(np.abs(w.theta - theta_start))) if moved.size else 0,
+            }
+            self.windows.append(w)
+            if step.stage == "all":
+                self.final_windows.append(w)
+                self.nuisance = w.nuisance
+            self.theta = w.theta
+        now = self.ev.counts.to_dict()
+        counts = {k: now[k] - before_counts[k] for k in now}
+        record.update(
+            name=step.task_name, label=step.label, stage=step.stage, spans=list(step.spans),
+            block_names=[b.name for b in obs.blocks], counts=counts,
+            wall_time=time.perf_counter() - t0,
+        )  # fmt: skip
+        return record
+
+    def _joint(self, problem: GNProblem, t0: float, before_counts: dict) -> dict:
+        obs = problem.observations
+        J, r_w = jacobian_at(problem, self.ev, self.theta, self.nuisance, self.cfg)
+        res = self.ev.complete[_key(self.theta)]
+        difference = obs.predict(res, self.nuisance) - obs.observed
+        scale = np.concatenate([problem.parameters.prior_std, _nuisance_prior(obs)[1]])
+        cov = laplace_covariance(J, scale)
+        fit = block_fit(J, r_w, difference, cov, obs.block_slices)
+        self.joint = {
+            "jacobian_w": J,
+            "residual_w": r_w,
+            "difference": difference,
+            "covariance": cov,
+            "objective": _objective(problem, self.theta, self.nuisance, r_w),
+        }
+        summary = _fit_summary(obs, r_w, difference, fit.nu)
+        return {"before": summary, "after": summary, "changed": [], "max_change_m": 0.0,
+                "stop_reason": "joint posterior"}  # fmt: skip
+
+    def result(self) -> GNResult:
+        """The :class:`~inverse.gauss_newton.GNResult` of the finished steps (as identify_gn)."""
+        problem = self.gn.problem
+        par, obs = problem.parameters, problem.observations
+        if len(self.final_windows) + (self.joint is not None) != len(
+            [s for s in self.steps if s.stage != "static"]
+        ):
+            raise RuntimeError("GNWindowRun.result: not every step has run")
+        last = self.windows[-1]
+        if self.joint is None:
+            J, residual_w, difference = last.jacobian_w, last.residual_w, last.difference
+            cov_free, objective, free = last.covariance, last.objective, last.free
+        else:
+            j = self.joint
+            J, residual_w, difference = j["jacobian_w"], j["residual_w"], j["difference"]
+            cov_free, objective, free = j["covariance"], j["objective"], np.arange(len(par))
+        n_par, n_q = len(par), obs.n_nuisance
+        _, qs, qlo, qhi = _nuisance_prior(obs)
+        prior_std = np.concatenate([par.prior_std, qs])
+        cov = np.diag(prior_std**2)
+        idx = np.concatenate([free, n_par + np.arange(n_q)])
+        cov[np.ix_(idx, idx)] = cov_free
+        fit = block_fit(J, residual_w, difference, cov_free, obs.block_slices)
+        weak = weakest_directions(cov[:n_par, :n_par], par.prior_std, self.cfg.n_weak_directions)
+        bounds = at_bound(
+            np.concatenate([self.theta, self.nuisance]),
+            np.concatenate([par.lower, qlo]),
+            np.concatenate([par.upper, qhi]),
+        )
+        c = self.ev.counts
+        return GNResult(
+            tuple(par.names) + tuple(n.name for n in obs.nuisances),
+            self.theta,
+            self.nuisance,
+            cov,
+            prior_std,
+            identifiability(cov, prior_std),
+            weak,
+            fit,
+            tuple(b.name for b in obs.blocks),
+            tuple(b.units for b in obs.blocks),
+            bounds,
+            list(self.windows),
+            EvaluationCounts(c.full_runs, c.restarted_runs, c.static_solves, c.replayed),
+            objective,
+            last.stop_reason,
+        )
+
+    def finish(self) -> GNResult:
+        """Write ``identify.nc`` (as :func:`problem.gn.run_gn`) and return the result."""
+        result = self.result()
+        write_gn_result(self.gn, result, self.cfg, self.key, self.out)
+        return result

@@ -1,0 +1,128 @@
+"""Gauss-Newton step by step (problem.gn_windows, what the identify flow runs as task runs) on a
+toy forward: the steps and their names, the result equal to identify_gn's bit for bit (static
+stage, windows, joint posterior), the journals shared with identify_gn, and a failed step that
+is run again replaying its journal."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from inverse.evaluator import SerialEvaluator
+from inverse.gauss_newton import GNConfig, GNProblem, identify_gn
+from inverse.record_observation import RecordObservation
+from inverse.residuals import ObservationSet
+from inverse.store import run_key
+from inverse.survey import Survey, SurveyObservation
+from problem.gn_windows import GNStep, GNWindowRun, gn_steps
+from tests.support.gn_toys import (
+    DT,
+    SPEED,
+    CausalToy,
+    butter_lowpass,
+    dropper_parameters,
+    model_grid,
+    survey_points_every,
+)
+
+CFG = {"gn": {"window_size": 1, "max_iterations": 4}}
+
+
+def _problem(n_spans=2, survey=True):
+    par = dropper_parameters(n_spans=n_spans)
+    x = model_grid(55.0 * n_spans + 50.0)
+    pts = survey_points_every(8.0, 22.0, x[-1] - 10.0) if survey else None
+    toy = CausalToy(par, x, survey_points=pts)
+    rng = np.random.default_rng(12)
+    truth = rng.uniform(-0.015, 0.015, len(par))
+    raw = toy.raw_force(truth) + rng.normal(0.0, 2.0, x.size)
+    obs = [RecordObservation("ref", x, x, butter_lowpass(raw, DT), (10.0, x[-1] - 10.0), SPEED,
+                             DT, 2.0, butter_lowpass, estimate=("offset",))]  # fmt: skip
+    if survey:
+        sv = Survey("s.csv", np.array([p[0] for p in pts]), tuple(p[1] for p in pts),
+                    tuple(p[2] for p in pts), toy.survey(truth) + rng.normal(0, 2e-3, len(pts)),
+                    np.full(len(pts), 2e-3))  # fmt: skip
+        obs.append(SurveyObservation(sv))
+    return GNProblem(par, ObservationSet(obs)), (par, x, pts)
+
+
+def _gn(problem):
+    return SimpleNamespace(problem=problem, key="toy-key")
+
+
+def test_steps_follow_identify_gn_and_are_named_by_span():
+    prob, _ = _problem()
+    steps = gn_steps(prob, GNConfig(window_size=1))
+    assert [s.label for s in steps] == ["static-w0", "static-w1", "w0", "w1", "final"]
+    assert [s.task_name for s in steps] == ["static-window-01", "static-window-02", "window-01",
+                                            "window-02", "joint-posterior"]  # fmt: skip
+    assert [s.label for s in gn_steps(prob, GNConfig())] == ["static-w0", "w0"]
+    assert GNStep("w0", "all", (3, 4)).task_name == "window-03-04"
+    prob1, _ = _problem(survey=False)
+    assert [s.label for s in gn_steps(prob1, GNConfig(window_size=1))] == ["w0", "w1", "final"]
+
+
+def _run_all(run: GNWindowRun) -> list[dict]:
+    return [run.run_step(s) for s in run.steps]
+
+
+def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
+    prob, (par, x, pts) = _problem()
+    cfg = GNConfig.from_dict(CFG["gn"])
+    key = run_key(base="toy-key", config=cfg.to_dict())
+    direct = identify_gn(prob, SerialEvaluator(CausalToy(par, x, survey_points=pts)), config=cfg,
+                         journal_dir=tmp_path / "direct.gn-journal", key=key)  # fmt: skip
+    toy = CausalToy(par, x, survey_points=pts)
+    run = GNWindowRun(_gn(prob), SerialEvaluator(toy), CFG, tmp_path / "stepped.nc")
+    records = _run_all(run)
+    res = run.result()
+    np.testing.assert_array_equal(res.theta, direct.theta)
+    np.testing.assert_array_equal(res.nuisance, direct.nuisance)
+    np.testing.assert_array_equal(res.covariance, direct.covariance)
+    np.testing.assert_array_equal(res.fit.chi2, direct.fit.chi2)
+    assert res.objective == direct.objective and res.stop_reason == direct.stop_reason
+    assert res.counts.to_dict() == direct.counts.to_dict()
+    assert [w.stage for w in res.windows] == [w.stage for w in direct.windows]
+    # per step: the fit got better, counts add up to the run's, changed names are the span's
+    for r in records[:-1]:
+        assert r["after"]["chi2"] <= r["before"]["chi2"]
+        assert r["changed"] and all(f"s{r['spans'][0]:02d}" in n for n in r["changed"])
+    w1 = records[3]
+    assert w1["name"] == "window-02" and w1["before"]["chi2_per_nu"] > w1["after"]["chi2_per_nu"]
+    assert len(w1["before"]["block_residual_rms"]) == len(prob.observations.blocks)
+    assert sum(r["counts"]["simulations"] for r in records) == res.counts.simulations
+    assert records[-1]["name"] == "joint-posterior"
+    assert records[-1]["counts"]["restarted_runs"] == len(par)  # one column per parameter
+    assert toy.calls == res.counts.simulations + res.counts.static_solves
+    # the journals are identify_gn's files: a direct run in the same folder replays everything
+    again = CausalToy(par, x, survey_points=pts)
+    replay = identify_gn(prob, SerialEvaluator(again), config=cfg,
+                         journal_dir=tmp_path / "stepped.gn-journal", key=key)  # fmt: skip
+    assert again.calls == 0 and replay.counts.replayed == toy.calls
+    np.testing.assert_array_equal(replay.theta, res.theta)
+
+
+def test_a_failed_step_runs_again_from_its_journal(tmp_path):
+    prob, (par, x, _) = _problem(survey=False)
+    fresh = GNWindowRun(_gn(prob), SerialEvaluator(CausalToy(par, x)), CFG, tmp_path / "a.nc")
+    fresh_records = _run_all(fresh)
+    crashing = CausalToy(par, x, fail_after=60)  # inside window 2
+    run = GNWindowRun(_gn(prob), SerialEvaluator(crashing), CFG, tmp_path / "b.nc")
+    first = run.run_step(run.steps[0])
+    assert crashing.calls < 60
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        run.run_step(run.steps[1])
+    theta_w0 = run.theta.copy()
+    np.testing.assert_array_equal(theta_w0, run.windows[0].theta)  # state kept at the start
+    run.ev.evaluator = SerialEvaluator(healthy := CausalToy(par, x))
+    second = run.run_step(run.steps[1])
+    run.run_step(run.steps[2])
+    # the journal holds the batches finished before the crash (a batch is journaled whole)
+    replayed = second["counts"]["replayed"]
+    assert 0 < replayed <= 60 - first["counts"]["simulations"]
+    assert second["counts"]["simulations"] == fresh_records[1]["counts"]["simulations"]
+    np.testing.assert_array_equal(run.result().theta, fresh.result().theta)
+    np.testing.assert_array_equal(run.result().covariance, fresh.result().covariance)
+    assert healthy.calls == fresh.ev.counts.simulations - first["counts"]["simulations"] - replayed

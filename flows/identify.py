@@ -14,6 +14,10 @@ them:
   changed, as its result and a markdown artifact. A unit that fails is retried; the retry
   starts from the unit's initial state and replays the journal, so it ends at the same answer.
 
+With ``algorithm = "GN"`` the task runs are ``prepare-gauss-newton``, one per Gauss-Newton
+window (``window-03``, ``window-03-04``, ...; ``static-window-03`` when a survey is fitted
+first) and ``joint-posterior`` (see :mod:`flows.identify_gn`).
+
 Every BO batch of a unit still goes across the MPI ranks bound by the entry point
 (:func:`flows.context.evaluator_ranks`). The flow's artifact is the Figure 8 table (global
 ErrorFc after each unit) with the paths of the result files. Runs without a server (Prefect's
@@ -201,6 +205,7 @@ def identify_flow(
     out: str = "out/identify.nc",
     batch_timeout: float | None = None,
     max_evaluations: int | None = None,
+    gn_options: dict | None = None,
 ) -> dict:
     """Identify the parameters of the problem ``spec`` (an IdentificationSpec dict).
 
@@ -211,13 +216,25 @@ def identify_flow(
     config : :class:`inverse.identify.IdentifyConfig` dict form.
     out : result netCDF (the resume journal is written beside it).
     batch_timeout : s a BO batch may take on the MPI ranks before it fails (None = no limit).
-    max_evaluations : stop cleanly after this many evaluations (replayed ones included).
+    max_evaluations : stop cleanly after this many evaluations (replayed ones included; BO).
+    gn_options : GN only: ``force_std`` (N, raw force noise of records that do not say) and
+        ``survey_std`` (m, default std of survey points).
     """
     if batch_timeout is not None and not batch_timeout > 0:
         raise UserError(f"identify_flow: batch_timeout: must be > 0 s or null, got {batch_timeout}")
+    algorithm = str(IdentificationSpec.from_dict(spec).algorithm)
+    if algorithm != "GN" and gn_options:
+        raise UserError(f"identify_flow: gn_options: only for algorithm GN, not {algorithm}")
     modal_basis(spec)
-    prob = prepare(spec, config)
-    summary = run_identification(prob, config, out, batch_timeout, max_evaluations)
+    if algorithm == "GN":
+        if max_evaluations is not None:
+            raise UserError("identify_flow: max_evaluations: not for GN (set gn.max_iterations)")
+        from flows.identify_gn import run_gn_identification
+
+        summary = run_gn_identification(spec, config, out, batch_timeout, gn_options)
+    else:
+        prob = prepare(spec, config)
+        summary = run_identification(prob, config, out, batch_timeout, max_evaluations)
     ranks = current_ranks()
     summary["n_ranks"] = 1 if ranks is None else ranks.size
     return summary

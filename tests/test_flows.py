@@ -293,3 +293,70 @@ def test_run_mpi_two_ranks_matches_serial(fe_reference, tmp_path):
     with xr.open_dataset(out) as ds:
         np.testing.assert_allclose(ds.best_parameters.values, direct.best_theta, rtol=0, atol=1e-9)
         assert float(ds.best_error) == pytest.approx(direct.best_error, rel=1e-9)
+
+
+@pytest.fixture(scope="module")
+def gn_reference(tmp_path_factory):
+    from tests.gn_fe_fixture import make_gn_reference
+
+    return make_gn_reference(tmp_path_factory.mktemp("gn-reference"))
+
+
+@pytest.mark.slow
+def test_gn_flow_runs_one_task_per_window_and_equals_the_direct_run(
+    harness, gn_reference, tmp_path, monkeypatch
+):
+    """GN on the FE problem (force + survey, two windows): one task run per window and one for
+    the joint posterior; the forward fails once inside window-04, whose task retry replays
+    the window's journal; the direct ``run_gn`` on the same journals replays every evaluation
+    (the same path) and writes the same result."""
+    import xarray as xr
+
+    import flows.identify_gn
+    from flows.identify import identify_flow
+    from inverse.evaluator import SerialEvaluator
+    from inverse.mpi_evaluator import ForwardFactory
+    from problem.gn import build_gn, run_gn
+    from tests.gn_fe_fixture import GN_FE_CONFIG, GN_FE_STEPS, gn_spec
+
+    cache, ref, survey = gn_reference
+    spec = gn_spec(cache, ref, survey)
+    marker = tmp_path / "fail-once"
+    marker.touch()
+
+    def faulty_build(spec, **kw):
+        gn = build_gn(spec, **kw)
+        f = gn.forward_factory
+        # window-04 starts after 34 + 34 static solves and window-03's 34 simulations
+        gn.forward_factory = ForwardFactory(
+            "tests.support.faulty_forward:faulty_forward",
+            {"target": f.target, "kwargs": f.kwargs, "fail_marker": str(marker),
+             "fail_after_calls": 112},
+        )  # fmt: skip
+        return gn
+
+    monkeypatch.setattr(flows.identify_gn, "build_gn", faulty_build)
+    out = tmp_path / "flow.nc"
+    state = identify_flow(spec=spec, config=GN_FE_CONFIG, out=str(out), return_state=True)
+    summary = state.result()
+    assert not marker.exists()  # the failure happened
+    names = _task_run_names(state)
+    assert sorted(set(names)) == sorted(["modal-basis", "prepare-gauss-newton", *GN_FE_STEPS])
+    assert summary["steps"] == GN_FE_STEPS
+    assert 0 < summary["n_replayed"] < 40  # window-04's batches journaled before the failure
+    # the direct run replays the flow's journals: every evaluation, same parameter vectors
+    gn = build_gn(spec)
+    direct_out = tmp_path / "flow-direct.nc"
+    (tmp_path / "flow-direct.gn-journal").symlink_to(tmp_path / "flow.gn-journal")
+    forward = gn.forward_factory.build()
+    calls = []
+    res = run_gn(gn, SerialEvaluator(lambda r: calls.append(r) or forward(r)), GN_FE_CONFIG,
+                 str(direct_out))  # fmt: skip
+    assert calls == [] and res.counts.replayed == res.counts.simulations + res.counts.static_solves
+    with xr.open_dataset(out) as a, xr.open_dataset(direct_out) as b:
+        for v in ("estimate", "posterior_std", "posterior_covariance", "chi2", "nu"):
+            np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
+        assert a.sizes["window"] == 4
+        assert np.all(a.posterior_std.values < a.prior_std.values)
+    np.testing.assert_array_equal(summary["best_theta"], res.theta)
+    assert summary["posterior_std"] == [float(v) for v in res.std[: len(gn.layout)]]

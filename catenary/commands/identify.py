@@ -112,9 +112,9 @@ def run_identify(spec: IdentificationSpec, config: dict, out: str, comm, *, mpi=
     from inverse.evaluator import SerialEvaluator
     from inverse.mpi_evaluator import mpi_evaluator, serve_forever, shutdown_workers
 
-    if spec.algorithm == "GN":
+    if spec.algorithm == "GN" and not flow:
         return run_gauss_newton(spec, config, out, comm, mpi=mpi, **(gn_options or {}))
-    if spec.algorithm not in ALGORITHMS:
+    if spec.algorithm not in (*ALGORITHMS, "GN"):
         choices = ", ".join((*ALGORITHMS, "GN"))
         raise UserError(f"--algorithm: {spec.algorithm!r} is not one of {choices}")
     if comm.size > 1 and not mpi:
@@ -133,9 +133,11 @@ def run_identify(spec: IdentificationSpec, config: dict, out: str, comm, *, mpi=
 
         try:
             with evaluator_ranks(comm if comm.size > 1 else None):
+                gn = {k: v for k, v in (gn_options or {}).items() if v is not None}
                 return identify_flow(
-                    spec=spec.to_dict(), config=config, out=out, max_evaluations=max_evaluations
-                )
+                    spec=spec.to_dict(), config=config, out=out, max_evaluations=max_evaluations,
+                    gn_options=(gn or None) if spec.algorithm == "GN" else None,
+                )  # fmt: skip
         finally:
             if comm.size > 1:
                 shutdown_workers(comm)
@@ -228,6 +230,14 @@ def report(result, out: str) -> str:
     """The closing line of an identification (result object or flow summary)."""
     if isinstance(result, GNOutcome):
         return result.report()
+    if isinstance(result, dict) and result.get("algorithm") == "GN":
+        blocks = zip(result["block_names"], result["chi2_per_nu"], strict=True)
+        chi2 = ", ".join(f"{b} {c:.3g}" for b, c in blocks)
+        return (
+            f"identify GN (flow): steps {', '.join(result['steps'])}; chi2/nu {chi2}; "
+            f"{result['counts']['simulations']} simulations, {result['counts']['static_solves']} "
+            f"static solves ({result['n_replayed']} replayed) -> {out}"
+        )
     if isinstance(result, dict):
         r = result
         line = (

@@ -455,20 +455,27 @@ def _span_mast(name: str) -> tuple[str, int, int]:
 
 
 def section_result_from_dataset(ds, section: str, inputs_hash: str = "") -> SectionResult:
-    """A :class:`SectionResult` from an ``identify`` result dataset (``best_parameters``,
-    optional ``true_parameters`` and ``posterior_std``)."""
+    """A :class:`SectionResult` from an identification result dataset: BO (``best_parameters``,
+    optional ``true_parameters`` and ``posterior_std``) or Gauss-Newton (``catenary_kind =
+    identify-gn``: ``estimate``, ``posterior_std``, optional ``error``; its chi2/nu per block
+    in the attributes, no ErrorFc)."""
     names = tuple(str(n) for n in ds["parameter"].values)
-    est = tuple(float(v) for v in ds["best_parameters"].values)
-    err = None
-    if "true_parameters" in ds:
-        err = tuple(float(v) for v in (ds["best_parameters"] - ds["true_parameters"]).values)
-    std = None
+    attrs: dict[str, Any] = {"algorithm": str(ds.attrs.get("algorithm", ""))}
+    err = std = None
+    if ds.attrs.get("catenary_kind") == "identify-gn":
+        est = tuple(float(v) for v in ds["estimate"].values)
+        if "error" in ds:
+            err = tuple(float(v) for v in ds["error"].values)
+        attrs["chi2_per_nu"] = float(ds["chi2"].sum() / ds["nu"].sum())
+    else:
+        est = tuple(float(v) for v in ds["best_parameters"].values)
+        if "true_parameters" in ds:
+            err = tuple(float(v) for v in (ds["best_parameters"] - ds["true_parameters"]).values)
+        for key in ("initial_error", "best_error"):
+            if key in ds:
+                attrs[key] = float(ds[key])
     if "posterior_std" in ds:
         std = tuple(float(v) for v in ds["posterior_std"].values)
-    attrs: dict[str, Any] = {"algorithm": str(ds.attrs.get("algorithm", ""))}
-    for key in ("initial_error", "best_error"):
-        if key in ds:
-            attrs[key] = float(ds[key])
     attrs["inputs_hash"] = inputs_hash
     return SectionResult(section, names, est, err, std, attrs)
 
@@ -496,8 +503,8 @@ def line_dataset(
         ``estimate``, ``error``, ``posterior_std`` (m, NaN where not given) on ``parameter``
         (``section:name``), coordinates ``section``, ``name``, ``kind``, ``span``, ``mast``
         (section numbering) and ``line_span``/``line_mast``; per-section ``section_status``,
-        ``section_algorithm``, ``section_initial_error``/``section_best_error`` (N),
-        ``section_inputs_hash`` on ``line_section``.
+        ``section_algorithm``, ``section_initial_error``/``section_best_error`` (N, BO),
+        ``section_chi2_per_nu`` (GN), ``section_inputs_hash`` on ``line_section``.
     """
     import numpy as np
     import xarray as xr
@@ -554,6 +561,8 @@ def line_dataset(
                                       {"units": "N", "long_name": "ErrorFc at the design"}),
             "section_best_error": ("line_section", np.array(sec("best_error", np.nan), float),
                                    {"units": "N", "long_name": "ErrorFc of the estimate"}),
+            "section_chi2_per_nu": ("line_section", np.array(sec("chi2_per_nu", np.nan), float),
+                                    {"units": "1", "long_name": "GN: chi2/nu of all data"}),
             "section_inputs_hash": ("line_section", np.array(sec("inputs_hash", ""), dtype=str)),
         },
         coords={

@@ -45,16 +45,19 @@ DONE_MARK = "section.done.json"
 
 def section_problem_spec(section: SectionSpec, forward_options: dict | None = None) -> dict:
     """The IdentificationSpec dict of a manifest section (forward options for every section:
-    ``n_modes``/``f_max``/``element_size``/``cache_dir``)."""
+    ``n_modes``/``f_max``/``element_size``/``cache_dir``). A survey is an observation of GN
+    only (the BO schedules fit the force)."""
     opts = {"cache_dir": default_cache_dir(), **(forward_options or {})}
     case = str(section.case_path) if section.case_path is not None else section.case
-    if section.algorithm == "GN" or section.survey is not None:
+    if section.survey is not None and section.algorithm != "GN":
         raise UserError(
-            f"section {section.name!r}: algorithm GN and surveys are not in the line flow yet "
-            "(identify the section with `catenary identify`)"
+            f"section {section.name!r}: survey: only algorithm GN uses a survey, not "
+            f'{section.algorithm} (drop the survey or set algorithm = "GN")'
         )
-    obs = tuple(Observation("force", str(r)) for r in section.records)
-    return IdentificationSpec(ForwardSpec(case, **opts), obs, section.algorithm).to_dict()
+    obs = [Observation("force", str(r)) for r in section.records]
+    if section.survey is not None:
+        obs.append(Observation("survey", str(section.survey)))
+    return IdentificationSpec(ForwardSpec(case, **opts), tuple(obs), section.algorithm).to_dict()
 
 
 def _done(folder: Path) -> dict | None:
@@ -178,6 +181,12 @@ def direct_runner(name: str, spec: dict, config: dict, out: str) -> dict:
     from inverse.evaluator import SerialEvaluator
     from problem.identification import build_problem, identify_problem
 
+    if IdentificationSpec.from_dict(spec).algorithm == "GN":
+        from problem.gn import build_gn, run_gn
+
+        gn = build_gn(spec)
+        res = run_gn(gn, SerialEvaluator(gn.forward_factory.build()), config, out)
+        return {"chi2_per_nu": [float(v) for v in res.fit.chi2_per_nu], **res.counts.to_dict()}
     problem = build_problem(spec)
     res = identify_problem(problem, SerialEvaluator(problem.forward_factory.build()), config, out)
     return {"best_error": res.best_error, "n_evaluations": res.n_evaluations}

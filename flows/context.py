@@ -17,7 +17,13 @@ from dataclasses import dataclass, field
 from inverse.evaluator import Evaluator, SerialEvaluator
 from inverse.mpi_evaluator import ForwardFactory, MPIEvaluator
 
-__all__ = ["EvaluatorRanks", "current_ranks", "evaluator_ranks", "make_evaluator"]
+__all__ = [
+    "EvaluatorRanks",
+    "current_ranks",
+    "evaluator_ranks",
+    "make_evaluator",
+    "run_collective",
+]
 
 
 @dataclass
@@ -26,6 +32,7 @@ class EvaluatorRanks:
 
     comm: object
     unresponsive: set[int] = field(default_factory=set)
+    collective: bool = False  # ranks > 0 run flows.collective.serve_ranks (collective calls)
 
     @property
     def size(self) -> int:
@@ -36,9 +43,13 @@ _RANKS: ContextVar[EvaluatorRanks | None] = ContextVar("catenary_evaluator_ranks
 
 
 @contextmanager
-def evaluator_ranks(comm) -> Iterator[EvaluatorRanks | None]:
-    """Bind ``comm`` (None = serial) as the flows' evaluator ranks inside the block."""
-    ranks = None if comm is None else EvaluatorRanks(comm)
+def evaluator_ranks(comm, collective: bool = False) -> Iterator[EvaluatorRanks | None]:
+    """Bind ``comm`` (None = serial) as the flows' evaluator ranks inside the block.
+
+    collective : the ranks > 0 run :func:`flows.collective.serve_ranks`, so that
+        :func:`run_collective` calls them (else collective steps run on rank 0 alone).
+    """
+    ranks = None if comm is None else EvaluatorRanks(comm, collective=collective)
     token = _RANKS.set(ranks)
     try:
         yield ranks
@@ -49,6 +60,19 @@ def evaluator_ranks(comm) -> Iterator[EvaluatorRanks | None]:
 def current_ranks() -> EvaluatorRanks | None:
     """The ranks bound by the enclosing :func:`evaluator_ranks`, or None."""
     return _RANKS.get()
+
+
+def run_collective(target: str, kwargs: dict | None = None):
+    """``target(comm, **kwargs)`` on all bound ranks when they take collective calls, else on
+    this process alone with ``comm=None``; returns this rank's (rank 0's) result."""
+    ranks = _RANKS.get()
+    if ranks is not None and ranks.collective and ranks.size > 1:
+        from flows.collective import call_collective
+
+        return call_collective(ranks.comm, target, kwargs)
+    from inverse.mpi_evaluator import load_target
+
+    return load_target(target)(None, **dict(kwargs or {}))
 
 
 def make_evaluator(factory: ForwardFactory | dict, timeout: float | None = None) -> Evaluator:

@@ -33,13 +33,12 @@ from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 from prefect.cache_policies import NO_CACHE
 
-from flows.context import current_ranks, make_evaluator
+from flows.context import current_ranks, make_evaluator, run_collective
 from flows.progress import CountingEvaluator, Progress, progress_path, schedule_sizes
 from inverse.errors import UserError
 from inverse.identify import IdentifyConfig, UnitRecord
 from inverse.schedules import build_schedule
 from problem.identification import Problem, build_problem, identify_problem
-from problem.setup import shared_setup
 from problem.spec import IdentificationSpec
 
 __all__ = ["identify_flow", "modal_basis", "prepare"]
@@ -53,28 +52,21 @@ def _slug(name: str) -> str:
 
 @task(name="modal-basis", task_run_name="modal-basis", cache_policy=NO_CACHE, persist_result=False)
 def modal_basis(spec: dict) -> dict:
-    """The forward's modal basis: solved once per fingerprint and cached (see fem.modal_basis)."""
-    t0 = time.perf_counter()
-    setup = shared_setup(IdentificationSpec.from_dict(spec).forward)
-    b = setup.basis
-    info = {
-        "case": setup.case.name,
-        "modes": int(b.n_modes),
-        "highest_frequency_hz": float(b.frequency_hz[-1]),
-        "source": str(b.info.get("source", "solve")),
-        "wall_time_s": time.perf_counter() - t0,
-        "fingerprint": str(b.fingerprint)[:16],
-    }
+    """The forward's modal basis: solved once per fingerprint and cached (see fem.modal_basis),
+    collectively on the flow's MPI ranks under ``flows.run_mpi`` (the SLEPc spectrum slices
+    spread over them), else in this process."""
+    forward = IdentificationSpec.from_dict(spec).forward.to_dict()
+    info = run_collective("flows.basis:collective_basis", {"forward": forward})
     rows = "\n".join(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |"
                      for k, v in info.items())  # fmt: skip
     create_markdown_artifact(
         markdown=f"## Modal basis\n\n| quantity | value |\n|---|---|\n{rows}\n",
         key="modal-basis",
-        description="modes, highest frequency (Hz), wall time (s), cache hit ('cache') or solve",
+        description="modes, highest frequency (Hz), wall time (s), cache hit or solve, ranks",
     )
     get_run_logger().info(
-        "modal basis of %s: %d modes up to %.1f Hz (%s, %.1f s)",
-        info["case"], info["modes"], info["highest_frequency_hz"], info["source"],
+        "modal basis of %s: %d modes up to %.1f Hz (%s on %d rank(s), %.1f s)",
+        info["case"], info["modes"], info["highest_frequency_hz"], info["source"], info["ranks"],
         info["wall_time_s"],
     )  # fmt: skip
     return info

@@ -28,8 +28,10 @@ def identify_line_flow(
 ) -> dict:
     """Identify the sections of ``manifest`` (TOML, see :mod:`flows.line`) -> ``out``.
 
-    max_concurrent : sections run at once (threads of this flow run; on a cluster, give each
-        section its own deployment run instead). forward_options : ``n_modes``, ``f_max``,
+    max_concurrent : sections run at once. 1: one after the other in the flow's thread, so
+        each section's batches and modal basis use the flow's MPI ranks; > 1: threads of this
+        flow run, each section serial on rank 0 (on a cluster, give each section its own
+        deployment run instead). forward_options : ``n_modes``, ``f_max``,
         ``element_size``, ``cache_dir`` for every section's forward model.
     """
     run = run_line(

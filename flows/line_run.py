@@ -127,9 +127,12 @@ def run_line(
         except Exception as e:  # noqa: BLE001 - a section's failure is reported, not raised
             return s.name, f"failed: {type(e).__name__}: {e}".splitlines()[0]
 
-    with ThreadPoolExecutor(max_workers=max_concurrent) as pool:
-        for name, st in pool.map(one, todo):
-            status[name] = st
+    if max_concurrent == 1:  # in this thread: the sections use the bound MPI ranks
+        status.update(one(s) for s in todo)
+    else:  # threads do not see the MPI ranks (flows.context): each section runs serially
+        with ThreadPoolExecutor(max_workers=max_concurrent) as pool:
+            for name, st in pool.map(one, todo):
+                status[name] = st
     ds, summary = _assemble(line, root, status)
     write_dataset_atomic(ds, out)
     return LineRun(status, out, summary, time.perf_counter() - t0)

@@ -1,4 +1,6 @@
-"""MPI entry point: rank 0 runs a Prefect flow, the other ranks evaluate its BO batches.
+"""MPI entry point: rank 0 runs a Prefect flow, the other ranks evaluate its batches (BO
+candidates, Jacobian columns) and join its collective steps (the modal basis's SLEPc solve:
+:mod:`flows.collective`).
 
 ::
 
@@ -22,6 +24,7 @@ __all__ = ["main", "parse_args"]
 
 FLOWS = {
     "identify": "flows.identify:identify_flow",
+    "identify-line": "flows.identify_line:identify_line_flow",
     "simulate": "flows.simulate:simulate_flow",
     "synth": "flows.synth:synth_flow",
 }
@@ -78,19 +81,19 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     from mpi4py import MPI
 
+    from flows.collective import release_ranks, serve_ranks
     from flows.context import evaluator_ranks
-    from inverse.mpi_evaluator import serve_forever, shutdown_workers
 
     comm = MPI.COMM_WORLD
     if comm.Get_rank() != 0:
-        serve_forever(comm)
+        serve_ranks(comm)
         return 0
     code = 1
-    with evaluator_ranks(comm) as ranks:
+    with evaluator_ranks(comm, collective=True) as ranks:
         try:
             code = _root(args)
         finally:
-            shutdown_workers(comm)
+            release_ranks(comm)
             if ranks.unresponsive:
                 hung = sorted(ranks.unresponsive)
                 print(f"run_mpi: ranks {hung} did not answer; aborting the job", flush=True)

@@ -249,6 +249,7 @@ def test_run_mpi_command_line():
 def test_worker_side_modules_do_not_import_prefect_or_initialise_petsc():
     code = (
         "import sys, flows, flows.run_mpi, flows.context, flows.progress, flows.slurm_submit, "
+        "flows.collective, flows.basis, "
         "inverse.mpi_evaluator, problem.identification, problem.forward, problem.runs\n"
         "assert 'petsc4py.PETSc' not in sys.modules, 'PETSc initialised at import'\n"
         "from tests.support.toy_factory import toy_problem\n"
@@ -360,3 +361,34 @@ def test_gn_flow_runs_one_task_per_window_and_equals_the_direct_run(
         assert np.all(a.posterior_std.values < a.prior_std.values)
     np.testing.assert_array_equal(summary["best_theta"], res.theta)
     assert summary["posterior_std"] == [float(v) for v in res.std[: len(gn.layout)]]
+
+
+@pytest.mark.slow
+def test_run_mpi_solves_the_modal_basis_on_both_ranks(fe_reference, tmp_path):
+    """Under ``mpirun -n 2 python -m flows.run_mpi identify`` the ``modal-basis`` task solves
+    the basis with both ranks (an empty cache), equal to the serial solve; the next run finds it
+    in the cache, again on both ranks."""
+    import json
+
+    import xarray as xr
+
+    _, cache, ref = fe_reference
+    spec = fe_spec(tmp_path / "cache", ref)
+    params = {"spec": spec, "config": FE_TINY_CONFIG, "out": str(tmp_path / "id.nc"),
+              "max_evaluations": 1}  # fmt: skip
+    env = dict(os.environ, PREFECT_HOME=str(tmp_path / "home"))
+    for k in [k for k in env if k.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_orte"))]:
+        env.pop(k)  # when this test itself runs under mpirun
+    cmd = ["mpirun", "-n", "2", "--oversubscribe", sys.executable, "-m", "flows.run_mpi"]
+    cmd += ["identify", "--params", json.dumps(params)]
+    logs = []
+    for _ in range(2):
+        r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stdout + r.stderr
+        logs.append(r.stdout + r.stderr)
+    assert "(solve on 2 rank(s)" in logs[0] and "(cache on 2 rank(s)" in logs[1]
+    (mine,) = (tmp_path / "cache").glob("basis-*.nc")
+    (serial,) = [p for p in cache.glob("basis-*.nc") if p.name == mine.name]
+    with xr.open_dataset(mine) as a, xr.open_dataset(serial) as b:
+        assert a.sizes["mode"] == b.sizes["mode"] > 100
+        np.testing.assert_allclose(a.frequency_hz.values, b.frequency_hz.values, rtol=1e-9)

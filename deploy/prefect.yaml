@@ -80,6 +80,26 @@ deployments:
         ntasks: 8
         time_limit: "08:00:00"
 
+  # Gauss-Newton on the workstation's cores: one task run per GN window, the Jacobian columns
+  # of each iteration on 2 MPI ranks, the modal basis solved by both ranks (run synth-small
+  # first; add {kind: survey, path: ...} to spec.observations for a survey).
+  - name: identify-gn-mpi-local
+    entrypoint: flows/identify.py:identify_flow
+    description: Gauss-Newton on span 3 of ca220-small, Jacobian batches on 2 local MPI ranks.
+    parameters:
+      spec:
+        forward: *small_forward
+        observations: [{kind: force, path: out/deploy/reference-small.nc}]
+        algorithm: GN
+        spans: [3, 3]
+      config: {gn: {max_iterations: 3}}
+      out: out/deploy/identify-gn-mpi.nc
+      batch_timeout: 3600
+    work_pool:
+      name: catenary-local
+      job_variables:
+        command: "mpirun -n 2 --oversubscribe python -m flows.run_mpi --flow-run"
+
   - name: synth-small
     entrypoint: flows/synth.py:synth_flow
     description: Synthetic as-built reference of ca220-small (span 3 droppers, seed 3).

@@ -75,12 +75,14 @@ def test_prefect_yaml_entrypoints_exist():
     import yaml
 
     from fem.case import builtin_case_names
+    from inverse.gauss_newton import GNConfig
     from inverse.mpi_evaluator import load_target
     from problem.spec import ForwardSpec, IdentificationSpec
 
     doc = yaml.safe_load((ROOT / "deploy/prefect.yaml").read_text())
     names = {d["name"]: d for d in doc["deployments"]}
-    assert {"identify-small", "identify-mpi-local", "identify-slurm", "identify-line"} <= set(names)
+    assert {"identify-small", "identify-mpi-local", "identify-slurm", "identify-line",
+            "identify-gn-mpi-local"} <= set(names)  # fmt: skip
     for d in doc["deployments"]:
         path, func = d["entrypoint"].split(":")
         assert (ROOT / path).exists()
@@ -95,6 +97,8 @@ def test_prefect_yaml_entrypoints_exist():
         case = ForwardSpec.from_dict(IdentificationSpec.from_dict(params["spec"]).forward
                                      if "spec" in params else fwd).case  # fmt: skip
         assert case in builtin_case_names(), d["name"]
+        if params.get("spec", {}).get("algorithm") == "GN":
+            GNConfig.from_dict(params["config"]["gn"])
     cmd = names["identify-mpi-local"]["work_pool"]["job_variables"]["command"]
     assert "flows.run_mpi --flow-run" in cmd
 

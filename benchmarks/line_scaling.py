@@ -1,0 +1,291 @@
+"""The line flow over k small sections, 1 and 2 at once on this machine; the per-section cost
+split (modal basis, identification, I/O); and the projection to a 100 km line on N Slurm jobs.
+
+    python benchmarks/scaling.py --line                      # k = 2 sections, 1 and 2 at once
+    python benchmarks/scaling.py --line --k 4 --concurrency 1 2 --max-iterations 2
+    python benchmarks/line_scaling.py --project-only --basis-s 402   # the table alone
+
+Each section is ``ca220-small`` with its own seeded as-built droppers (spans 3-4, 32
+parameters), a force record and a survey at masts and mid-span (2 mm), identified by GN
+(force + survey, one window, a small iteration budget) through :func:`flows.line_run.run_line`
+(what ``catenary line`` runs; the Prefect flow ``identify-line`` runs the same orchestration
+with subflows). Every section gets its own empty basis cache, as on a real line whose sections
+all differ: its modal basis is solved cold (492 modes < 20 Hz). The cost of a section is split
+into ``basis`` (the modal-basis solve), ``identification`` (the GN steps: simulations and
+static solves) and ``io`` (the result file, its journal folder and the line dataset).
+
+The projection takes a 100 km line of ``--sections`` sections of 22 spans (the full ``ca220``:
+spans 8-18 identified, 209 parameters), one section per Slurm job at a time, on N jobs, from:
+the measured simulations per parameter of the small sections (scaled by the parameter count,
+209 / 32), the full case's cost of one full run (``--full-run-s``, README: 4.7 s per
+candidate on the full case, 12 000 modes, one rank) and of a restarted Jacobian column (the full
+run's cost times the fraction of the run it simulates, from the case geometry and the restart
+margin, checked against the ratio measured on the small case), and the cold 12 000-mode basis
+(``--basis-s``, README: 402 s on one rank; the lead's fresh measurement replaces it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+SMALL_PARAMETERS = 32  # ca220-small, spans 3-4 droppers
+FULL_PARAMETERS = 209  # ca220, spans 8-18 droppers + brackets at masts 8-18 (the paper's)
+
+
+@dataclass
+class SectionCost:
+    """Measured cost of one section (s; counts of evaluations)."""
+
+    name: str
+    start: float = 0.0
+    end: float = 0.0
+    basis: float = 0.0
+    identification: float = 0.0
+    io: float = 0.0
+    counts: dict = field(default_factory=dict)
+    full_run_s: list = field(default_factory=list)
+    restarted_run_s: list = field(default_factory=list)
+
+
+class _TimedEvaluator:
+    """Serial evaluator that times each request by kind (full run or restarted)."""
+
+    def __init__(self, forward, cost: SectionCost):
+        self.forward = forward
+        self.cost = cost
+
+    @property
+    def n_workers(self) -> int:
+        return 1
+
+    def map(self, requests):
+        out = []
+        for r in requests:
+            t0 = time.perf_counter()
+            out.append(self.forward(r))
+            dt = time.perf_counter() - t0
+            if not r.static_only:
+                (self.cost.full_run_s if r.restart_x is None else self.cost.restarted_run_s).append(
+                    dt
+                )
+        return out
+
+
+def timed_runner(costs: dict[str, SectionCost], t_origin: float):
+    """A ``run_line`` section runner that records the cost split of every section."""
+
+    def runner(name: str, spec: dict, config: dict, out: str) -> dict:
+        from flows.basis import collective_basis
+        from problem.gn import build_gn
+        from problem.gn_windows import GNWindowRun
+
+        cost = costs.setdefault(name, SectionCost(name))
+        cost.start = time.perf_counter() - t_origin
+        spec = json.loads(json.dumps(spec))
+        spec["forward"]["cache_dir"] = str(Path(out).parent / "basis-cache")  # cold, own basis
+        t0 = time.perf_counter()
+        basis = collective_basis(None, spec["forward"])
+        cost.basis = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        gn = build_gn(spec)
+        run = GNWindowRun(gn, _TimedEvaluator(gn.forward_factory.build(), cost), config, out)
+        for step in run.steps:
+            run.run_step(step)
+        cost.identification = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        result = run.finish()
+        cost.io = time.perf_counter() - t0
+        cost.counts = result.counts.to_dict()
+        cost.end = time.perf_counter() - t_origin
+        return {"modes": basis["modes"], **cost.counts}
+
+    return runner
+
+
+def make_sections(work: Path, k: int, seed0: int = 11) -> list[tuple[str, Path, Path]]:
+    """k seeded as-built ca220-small references with surveys (not timed)."""
+    from catenary.cli import main
+
+    out = []
+    for i in range(k):
+        name = f"s{i + 1:02d}"
+        ref = work / "records" / f"{name}.nc"
+        if not ref.exists():
+            ref.parent.mkdir(parents=True, exist_ok=True)
+            argv = ["synth", "ca220-small", "--seed", str(seed0 + i), "--dropper-spans", "3:4"]
+            argv += ["--survey", "masts+midspan", "--survey-std", "2e-3", "--f-max", "20"]
+            argv += ["--cache-dir", str(work / "synth-cache"), "--out", str(ref)]
+            assert main(argv) == 0
+        out.append((name, ref, ref.with_name(f"{name}.survey.csv")))
+    return out
+
+
+def write_manifest(path: Path, sections, max_iterations: int) -> None:
+    gn = f"{{gn = {{max_iterations = {max_iterations}, max_swap_rounds = 0}}}}"
+    text = '[line]\nname = "scaling"\noverlap_spans = 0\n'
+    for name, ref, survey in sections:
+        text += (
+            f'[[section]]\nname = "{name}"\ncase = "ca220-small"\nrecords = ["{ref}"]\n'
+            f'survey = "{survey}"\nalgorithm = "GN"\nconfig = {gn}\n'
+        )
+    path.write_text(text)
+
+
+def measure(work: Path, sections, concurrency: int, max_iterations: int) -> dict:
+    """Run the line of ``sections`` with ``concurrency`` sections at once; the costs."""
+    from flows.line_run import run_line
+
+    folder = work / f"run-c{concurrency}"
+    if folder.exists():
+        import shutil
+
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    manifest = folder / "line.toml"
+    write_manifest(manifest, sections, max_iterations)
+    costs: dict[str, SectionCost] = {}
+    t0 = time.perf_counter()
+    res = run_line(manifest, folder / "line.nc", timed_runner(costs, t0),
+                   max_concurrent=concurrency, forward_options={"f_max": 20.0})  # fmt: skip
+    wall = time.perf_counter() - t0
+    failed = {k: v for k, v in res.status.items() if v != "finished"}
+    if failed:
+        raise SystemExit(f"sections failed: {failed}")
+    last_end = max(c.end for c in costs.values())
+    return {"concurrency": concurrency, "wall": wall, "assembly": wall - last_end,
+            "costs": list(costs.values())}  # fmt: skip
+
+
+def restart_fraction(case_name: str, margin: float = 5.0) -> float:
+    """Mean share of a full run that a restarted Jacobian column simulates: from
+    ``x_param - margin`` to the end of the run, averaged over the identified droppers."""
+    import numpy as np
+
+    from fem.case import load_case
+    from fem.time_grid import time_grid
+    from problem.identification import identification_layout
+
+    case = load_case(case_name)
+    layout = identification_layout(case, "A4", None)
+    tg = time_grid(case)
+    x0, x1 = tg.x_start, tg.x_end
+    xs = np.array([p.x for p in layout.parameters], dtype=float)
+    return float(np.mean(np.clip((x1 - (xs - margin)) / (x1 - x0), 0.0, 1.0)))
+
+
+def _mean(v) -> float:
+    return sum(v) / len(v) if v else float("nan")
+
+
+def print_measured(rows: list[dict]) -> dict:
+    """Print the measured table; returns the small case's per-section figures."""
+    print("\nMeasured: line of k ca220-small sections (GN force + survey, own cold basis each)")
+    print("| at once | sections | wall (s) | sections/h | basis (s) | identification (s) | "
+          "io (s) | line assembly (s) | simulations | static solves | full run (s) | "
+          "restarted (s) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        c = r["costs"]
+        sims = _mean([x.counts["simulations"] for x in c])
+        stat = _mean([x.counts["static_solves"] for x in c])
+        print(
+            f"| {r['concurrency']} | {len(c)} | {r['wall']:.1f} | {3600 * len(c) / r['wall']:.1f} "
+            f"| {_mean([x.basis for x in c]):.1f} | {_mean([x.identification for x in c]):.1f} | "
+            f"{_mean([x.io for x in c]):.2f} | {r['assembly']:.2f} | {sims:.0f} | {stat:.0f} | "
+            f"{_mean([t for x in c for t in x.full_run_s]):.3f} | "
+            f"{_mean([t for x in c for t in x.restarted_run_s]):.3f} |"
+        )
+    one = rows[0]["costs"]
+    return {
+        "full_runs": _mean([x.counts["full_runs"] for x in one]),
+        "restarted_runs": _mean([x.counts["restarted_runs"] for x in one]),
+        "static_solves": _mean([x.counts["static_solves"] for x in one]),
+        "io": _mean([x.io for x in one]),
+        "t_full": _mean([t for x in one for t in x.full_run_s]),
+        "t_restarted": _mean([t for x in one for t in x.restarted_run_s]),
+    }
+
+
+def project(small: dict, args) -> None:
+    """Print the 100 km projection from the small figures and the full-case costs."""
+    scale = FULL_PARAMETERS / SMALL_PARAMETERS
+    f_full = restart_fraction("ca220", args.restart_margin)
+    f_small = restart_fraction("ca220-small", args.restart_margin)
+    measured_ratio = small["t_restarted"] / small["t_full"]
+    full_runs = small["full_runs"] * scale
+    restarted = small["restarted_runs"] * scale
+    static = small["static_solves"] * scale
+    t_ident = (full_runs + restarted * f_full) * args.full_run_s + static * args.static_s
+    t_sec = args.basis_s + t_ident + small["io"]
+    print(
+        f"\nProjection: {args.sections} sections of 22 spans ({FULL_PARAMETERS} parameters each, "
+        f"about {args.sections * 22 * 0.057:.0f} km), one section per Slurm job at a time, 1 rank "
+        "per job"
+    )
+    print(
+        f"- simulations per section: {full_runs:.0f} full + {restarted:.0f} restarted "
+        f"(+ {static:.0f} static solves) = the small section's counts x {scale:.2f} "
+        f"({FULL_PARAMETERS} / {SMALL_PARAMETERS} parameters), same GN budget"
+    )
+    print(
+        f"- full run {args.full_run_s:.1f} s, restarted column {f_full:.2f} of a full run "
+        f"(case geometry, margin {args.restart_margin:g} m; ca220-small: {f_small:.2f} from the "
+        f"geometry, {measured_ratio:.2f} measured), static solve {args.static_s:.2f} s"
+    )
+    print(
+        f"- per section: basis {args.basis_s:.0f} s + identification {t_ident:.0f} s + io "
+        f"{small['io']:.1f} s = {t_sec:.0f} s ({t_sec / 3600:.2f} h)"
+    )
+    print("\n| Slurm jobs N | sections per job | wall (h) | of which bases (h) | core-hours |")
+    print("|---|---|---|---|---|")
+    for n in args.jobs:
+        per_job = math.ceil(args.sections / n)
+        wall, bases = per_job * t_sec / 3600, per_job * args.basis_s / 3600
+        core_h = args.sections * t_sec / 3600
+        print(f"| {n} | {per_job} | {wall:.2f} | {bases:.2f} | {core_h:.1f} |")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="benchmarks/scaling.py --line", description=__doc__)
+    p.add_argument("--k", type=int, default=2, help="sections of the measured line")
+    p.add_argument("--concurrency", type=int, nargs="+", default=[1, 2], help="sections at once")
+    p.add_argument("--max-iterations", type=int, default=2, help="GN budget per section")
+    p.add_argument("--work", default=str(ROOT / "out" / "line-scaling"), help="work folder")
+    p.add_argument("--sections", type=int, default=80, help="projection: sections of the line")
+    p.add_argument("--jobs", type=int, nargs="+", default=[1, 8, 32, 80], help="Slurm jobs N")
+    p.add_argument("--basis-s", type=float, default=402.0,
+                   help="s, cold 12 000-mode ca220 basis on one rank (README: 402 s)")  # fmt: skip
+    p.add_argument("--full-run-s", type=float, default=4.7,
+                   help="s, one full ca220 run, 12 000 modes, 1 rank (README: 4.7 s)")  # fmt: skip
+    p.add_argument("--static-s", type=float, default=0.58,
+                   help="s, one static solve of ca220 (README: 0.58 s)")  # fmt: skip
+    p.add_argument("--restart-margin", type=float, default=5.0, help="m, GN's restart margin")
+    p.add_argument("--project-only", action="store_true",
+                   help="no measurement: project from --small JSON figures")  # fmt: skip
+    p.add_argument("--small", default=None, help="JSON of the small figures (from a run)")
+    args = p.parse_args(argv)
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    if args.project_only:
+        src = Path(args.small) if args.small else work / "small.json"
+        small = json.loads(src.read_text())
+    else:
+        sections = make_sections(work, args.k)
+        rows = [measure(work, sections, c, args.max_iterations) for c in args.concurrency]
+        small = print_measured(rows)
+        (work / "small.json").write_text(json.dumps(small, indent=1))
+    project(small, args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

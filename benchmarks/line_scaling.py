@@ -3,6 +3,7 @@ split (modal basis, identification, I/O); and the projection to a 100 km line on
 
     python benchmarks/scaling.py --line                      # k = 2 sections, 1 and 2 at once
     python benchmarks/scaling.py --line --k 4 --concurrency 1 2 --max-iterations 2
+    python benchmarks/scaling.py --line --processes          # sections at once as processes
     python benchmarks/line_scaling.py --project-only --basis-s 402   # the table alone
 
 Each section is ``ca220-small`` with its own seeded as-built droppers (spans 3-4, 32
@@ -17,11 +18,11 @@ static solves) and ``io`` (the result file, its journal folder and the line data
 The projection takes a 100 km line of ``--sections`` sections of 22 spans (the full ``ca220``:
 spans 8-18 identified, 209 parameters), one section per Slurm job at a time, on N jobs, from:
 the measured simulations per parameter of the small sections (scaled by the parameter count,
-209 / 32), the full case's cost of one full run (``--full-run-s``, README: 4.7 s per
-candidate on the full case, 12 000 modes, one rank) and of a restarted Jacobian column (the full
-run's cost times the fraction of the run it simulates, from the case geometry and the restart
-margin, checked against the ratio measured on the small case), and the cold 12 000-mode basis
-(``--basis-s``, README: 402 s on one rank; the lead's fresh measurement replaces it).
+209 / 32), the full case's measured cost of one full run (``--full-run-s``, README: 4.7 s
+per candidate, 12 000 modes, one rank), of a restarted run (``--restarted-run-s``, README: 2.1-
+2.7 s in the full-sector A4 run) and of a static solve (0.58 s), and the cold 12 000-mode basis
+(``--basis-s``, README: 402 s on one rank; the lead's fresh measurement replaces it). With
+``--ranks-per-job R`` the Jacobian batches are spread over R ranks at ``--efficiency``.
 """
 
 from __future__ import annotations
@@ -140,29 +141,63 @@ def write_manifest(path: Path, sections, max_iterations: int) -> None:
     path.write_text(text)
 
 
-def measure(work: Path, sections, concurrency: int, max_iterations: int) -> dict:
-    """Run the line of ``sections`` with ``concurrency`` sections at once; the costs."""
+def _run_manifest(manifest: Path, out: Path, concurrency: int) -> tuple[list, float, float]:
     from flows.line_run import run_line
 
-    folder = work / f"run-c{concurrency}"
-    if folder.exists():
-        import shutil
-
-        shutil.rmtree(folder)
-    folder.mkdir(parents=True)
-    manifest = folder / "line.toml"
-    write_manifest(manifest, sections, max_iterations)
     costs: dict[str, SectionCost] = {}
     t0 = time.perf_counter()
-    res = run_line(manifest, folder / "line.nc", timed_runner(costs, t0),
-                   max_concurrent=concurrency, forward_options={"f_max": 20.0})  # fmt: skip
+    res = run_line(manifest, out, timed_runner(costs, t0), max_concurrent=concurrency,
+                   forward_options={"f_max": 20.0})  # fmt: skip
     wall = time.perf_counter() - t0
     failed = {k: v for k, v in res.status.items() if v != "finished"}
     if failed:
         raise SystemExit(f"sections failed: {failed}")
-    last_end = max(c.end for c in costs.values())
-    return {"concurrency": concurrency, "wall": wall, "assembly": wall - last_end,
-            "costs": list(costs.values())}  # fmt: skip
+    return list(costs.values()), wall, wall - max(c.end for c in costs.values())
+
+
+def measure(work: Path, sections, concurrency: int, max_iterations: int, processes: bool) -> dict:
+    """Run the line of ``sections`` with ``concurrency`` sections at once (threads of one line
+    run, or ``processes``: one line run per process over its share of the sections)."""
+    import shutil
+    import subprocess
+
+    folder = work / f"run-{'p' if processes else 'c'}{concurrency}"
+    if folder.exists():
+        shutil.rmtree(folder)
+    folder.mkdir(parents=True)
+    if not processes:
+        manifest = folder / "line.toml"
+        write_manifest(manifest, sections, max_iterations)
+        costs, wall, assembly = _run_manifest(manifest, folder / "line.nc", concurrency)
+        return {"mode": "threads", "concurrency": concurrency, "wall": wall,
+                "assembly": assembly, "costs": costs}  # fmt: skip
+    procs = []
+    t0 = time.perf_counter()
+    for i in range(concurrency):
+        share = sections[i::concurrency]
+        manifest = folder / f"line-{i}.toml"
+        write_manifest(manifest, share, max_iterations)
+        cmd = [sys.executable, __file__, "--child", str(manifest)]
+        procs.append(subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True))
+    costs, assembly = [], 0.0
+    for pr in procs:
+        out, _ = pr.communicate()
+        if pr.returncode:
+            raise SystemExit(f"child failed: {out}")
+        d = json.loads(out.strip().splitlines()[-1])
+        costs += [SectionCost(**c) for c in d["costs"]]
+        assembly = max(assembly, d["assembly"])
+    wall = time.perf_counter() - t0
+    return {"mode": "processes", "concurrency": concurrency, "wall": wall,
+            "assembly": assembly, "costs": costs}  # fmt: skip
+
+
+def child(manifest: Path) -> None:
+    """One line run of a process (``--processes``): prints its costs as JSON."""
+    from dataclasses import asdict
+
+    costs, wall, assembly = _run_manifest(manifest, manifest.with_suffix(".nc"), 1)
+    print(json.dumps({"costs": [asdict(c) for c in costs], "wall": wall, "assembly": assembly}))
 
 
 def restart_fraction(case_name: str, margin: float = 5.0) -> float:
@@ -189,16 +224,17 @@ def _mean(v) -> float:
 def print_measured(rows: list[dict]) -> dict:
     """Print the measured table; returns the small case's per-section figures."""
     print("\nMeasured: line of k ca220-small sections (GN force + survey, own cold basis each)")
-    print("| at once | sections | wall (s) | sections/h | basis (s) | identification (s) | "
+    print("| at once | how | sections | wall (s) | sections/h | basis (s) | identification (s) | "
           "io (s) | line assembly (s) | simulations | static solves | full run (s) | "
           "restarted (s) |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         c = r["costs"]
         sims = _mean([x.counts["simulations"] for x in c])
         stat = _mean([x.counts["static_solves"] for x in c])
         print(
-            f"| {r['concurrency']} | {len(c)} | {r['wall']:.1f} | {3600 * len(c) / r['wall']:.1f} "
+            f"| {r['concurrency']} | {r['mode']} | {len(c)} | {r['wall']:.1f} | "
+            f"{3600 * len(c) / r['wall']:.1f} "
             f"| {_mean([x.basis for x in c]):.1f} | {_mean([x.identification for x in c]):.1f} | "
             f"{_mean([x.io for x in c]):.2f} | {r['assembly']:.2f} | {sims:.0f} | {stat:.0f} | "
             f"{_mean([t for x in c for t in x.full_run_s]):.3f} | "
@@ -224,34 +260,47 @@ def project(small: dict, args) -> None:
     full_runs = small["full_runs"] * scale
     restarted = small["restarted_runs"] * scale
     static = small["static_solves"] * scale
-    t_ident = (full_runs + restarted * f_full) * args.full_run_s + static * args.static_s
+    t_sim = full_runs * args.full_run_s + restarted * args.restarted_run_s
+    t_ident = t_sim + static * args.static_s
     t_sec = args.basis_s + t_ident + small["io"]
+    r, eff = args.ranks_per_job, args.efficiency
+    t_sec_r = args.basis_s + t_sim / (r * eff) + static * args.static_s + small["io"]
     print(
         f"\nProjection: {args.sections} sections of 22 spans ({FULL_PARAMETERS} parameters each, "
-        f"about {args.sections * 22 * 0.057:.0f} km), one section per Slurm job at a time, 1 rank "
-        "per job"
+        f"about {args.sections * 22 * 0.057:.0f} km), one section per Slurm job at a time"
     )
     print(
         f"- simulations per section: {full_runs:.0f} full + {restarted:.0f} restarted "
         f"(+ {static:.0f} static solves) = the small section's counts x {scale:.2f} "
-        f"({FULL_PARAMETERS} / {SMALL_PARAMETERS} parameters), same GN budget"
+        f"({FULL_PARAMETERS} / {SMALL_PARAMETERS} parameters), same GN budget; each further "
+        f"GN iteration adds {FULL_PARAMETERS} columns = "
+        f"{FULL_PARAMETERS * args.restarted_run_s:.0f} s on one rank"
     )
     print(
-        f"- full run {args.full_run_s:.1f} s, restarted column {f_full:.2f} of a full run "
-        f"(case geometry, margin {args.restart_margin:g} m; ca220-small: {f_small:.2f} from the "
-        f"geometry, {measured_ratio:.2f} measured), static solve {args.static_s:.2f} s"
+        f"- full run {args.full_run_s:.1f} s, restarted column {args.restarted_run_s:.1f} s "
+        f"(README, full ca220); the geometry alone would give {f_full:.2f} of a full run "
+        f"(margin {args.restart_margin:g} m), but on ca220-small the measured ratio is "
+        f"{measured_ratio:.2f} against {f_small:.2f} from the geometry (fixed per-run costs: "
+        f"static solve, filter), so the measured full-case figure is used; static solve "
+        f"{args.static_s:.2f} s"
     )
     print(
-        f"- per section: basis {args.basis_s:.0f} s + identification {t_ident:.0f} s + io "
-        f"{small['io']:.1f} s = {t_sec:.0f} s ({t_sec / 3600:.2f} h)"
+        f"- per section, 1 rank: basis {args.basis_s:.0f} s + identification {t_ident:.0f} s + "
+        f"io {small['io']:.1f} s = {t_sec:.0f} s ({t_sec / 3600:.2f} h); with {r} ranks per job "
+        f"(Jacobian batches at efficiency {eff:g}, basis and static solves on one rank): "
+        f"{t_sec_r:.0f} s"
     )
-    print("\n| Slurm jobs N | sections per job | wall (h) | of which bases (h) | core-hours |")
-    print("|---|---|---|---|---|")
+    print(f"\n| Slurm jobs N | sections per job | wall, 1 rank/job (h) | of which bases (h) | "
+          f"wall, {r} ranks/job (h) | core-hours (1 rank/job) |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
     for n in args.jobs:
         per_job = math.ceil(args.sections / n)
         wall, bases = per_job * t_sec / 3600, per_job * args.basis_s / 3600
         core_h = args.sections * t_sec / 3600
-        print(f"| {n} | {per_job} | {wall:.2f} | {bases:.2f} | {core_h:.1f} |")
+        print(
+            f"| {n} | {per_job} | {wall:.2f} | {bases:.2f} | {per_job * t_sec_r / 3600:.2f} | "
+            f"{core_h:.1f} |"
+        )
 
 
 def main(argv=None) -> int:
@@ -259,6 +308,12 @@ def main(argv=None) -> int:
     p.add_argument("--k", type=int, default=2, help="sections of the measured line")
     p.add_argument("--concurrency", type=int, nargs="+", default=[1, 2], help="sections at once")
     p.add_argument("--max-iterations", type=int, default=2, help="GN budget per section")
+    p.add_argument(
+        "--processes",
+        action="store_true",
+        help="sections at once in separate processes (as Slurm jobs), not threads",
+    )
+    p.add_argument("--child", default=None, help=argparse.SUPPRESS)
     p.add_argument("--work", default=str(ROOT / "out" / "line-scaling"), help="work folder")
     p.add_argument("--sections", type=int, default=80, help="projection: sections of the line")
     p.add_argument("--jobs", type=int, nargs="+", default=[1, 8, 32, 80], help="Slurm jobs N")
@@ -266,6 +321,10 @@ def main(argv=None) -> int:
                    help="s, cold 12 000-mode ca220 basis on one rank (README: 402 s)")  # fmt: skip
     p.add_argument("--full-run-s", type=float, default=4.7,
                    help="s, one full ca220 run, 12 000 modes, 1 rank (README: 4.7 s)")  # fmt: skip
+    p.add_argument("--restarted-run-s", type=float, default=2.4,
+                   help="s, one restarted ca220 run (README A4 full: 2.1-2.7 s)")  # fmt: skip
+    p.add_argument("--ranks-per-job", type=int, default=8, help="projection: ranks per job")
+    p.add_argument("--efficiency", type=float, default=0.9, help="Jacobian batch efficiency")
     p.add_argument("--static-s", type=float, default=0.58,
                    help="s, one static solve of ca220 (README: 0.58 s)")  # fmt: skip
     p.add_argument("--restart-margin", type=float, default=5.0, help="m, GN's restart margin")
@@ -273,6 +332,9 @@ def main(argv=None) -> int:
                    help="no measurement: project from --small JSON figures")  # fmt: skip
     p.add_argument("--small", default=None, help="JSON of the small figures (from a run)")
     args = p.parse_args(argv)
+    if args.child:
+        child(Path(args.child))
+        return 0
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     if args.project_only:
@@ -280,7 +342,10 @@ def main(argv=None) -> int:
         small = json.loads(src.read_text())
     else:
         sections = make_sections(work, args.k)
-        rows = [measure(work, sections, c, args.max_iterations) for c in args.concurrency]
+        rows = [
+            measure(work, sections, c, args.max_iterations, args.processes)
+            for c in args.concurrency
+        ]
         small = print_measured(rows)
         (work / "small.json").write_text(json.dumps(small, indent=1))
     project(small, args)

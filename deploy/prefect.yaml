@@ -127,3 +127,16 @@ deployments:
       max_concurrent: 1
       forward_options: {f_max: 60.0}
     work_pool: {name: catenary-local, job_variables: {}}
+
+  # One section of a line as its own deployment run: identify-line with
+  # section_deployment = "identify/identify-section" runs every section through it (the
+  # parameters below are defaults; the line flow sends each section's spec, config and out).
+  # Put it on the Slurm pool (and section_job_variables = {ntasks: 8}) for one job per section.
+  - name: identify-section
+    entrypoint: flows/identify.py:identify_flow
+    description: One section of a line (identify-line's section_deployment).
+    parameters:
+      spec: *small_spec
+      config: *small_config
+      out: out/deploy/section.nc
+    work_pool: {name: catenary-local, job_variables: {}}

@@ -12,6 +12,7 @@ a summary (tiling: which spans stay unidentified and why).
 
 from __future__ import annotations
 
+import contextvars
 import json
 import os
 import time
@@ -20,6 +21,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from flows.context import evaluator_ranks
 from flows.line import (
     LineManifest,
     SectionSpans,
@@ -129,10 +131,16 @@ def run_line(
 
     if max_concurrent == 1:  # in this thread: the sections use the bound MPI ranks
         status.update(one(s) for s in todo)
-    else:  # threads do not see the MPI ranks (flows.context): each section runs serially
+    else:  # threads see the caller's context (a Prefect flow run) but not the MPI ranks
+        # (flows.context): concurrent sections must not share them; each runs serially
+
+        def unbound(s: SectionSpec) -> tuple[str, str]:
+            with evaluator_ranks(None):
+                return one(s)
+
         with ThreadPoolExecutor(max_workers=max_concurrent) as pool:
-            for name, st in pool.map(one, todo):
-                status[name] = st
+            futures = [pool.submit(contextvars.copy_context().run, unbound, s) for s in todo]
+            status.update(f.result() for f in futures)
     ds, summary = _assemble(line, root, status)
     write_dataset_atomic(ds, out)
     return LineRun(status, out, summary, time.perf_counter() - t0)

@@ -392,3 +392,37 @@ def test_run_mpi_solves_the_modal_basis_on_both_ranks(fe_reference, tmp_path):
     with xr.open_dataset(mine) as a, xr.open_dataset(serial) as b:
         assert a.sizes["mode"] == b.sizes["mode"] > 100
         np.testing.assert_allclose(a.frequency_hz.values, b.frequency_hz.values, rtol=1e-9)
+
+
+@pytest.mark.slow
+def test_gn_flow_on_two_ranks_matches_serial(gn_reference, tmp_path):
+    """``mpirun -n 2 python -m flows.run_mpi identify`` with algorithm GN: the window tasks'
+    Jacobian batches go to both ranks; the result equals the serial direct run to 1e-9 m."""
+    import json
+
+    import xarray as xr
+
+    from inverse.evaluator import SerialEvaluator
+    from problem.gn import build_gn, run_gn
+    from tests.gn_fe_fixture import GN_FE_CONFIG, gn_spec
+
+    cache, ref, survey = gn_reference
+    spec = gn_spec(cache, ref, survey)
+    out = tmp_path / "mpi.nc"
+    params = {"spec": spec, "config": GN_FE_CONFIG, "out": str(out)}
+    env = dict(os.environ, PREFECT_HOME=str(tmp_path / "home"))
+    for k in [k for k in env if k.startswith(("OMPI_COMM_WORLD", "PMIX_", "OMPI_MCA_orte"))]:
+        env.pop(k)  # when this test itself runs under mpirun
+    cmd = ["mpirun", "-n", "2", "--oversubscribe", sys.executable, "-m", "flows.run_mpi"]
+    cmd += ["identify", "--params", json.dumps(params)]
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+    log = r.stdout + r.stderr
+    assert r.returncode == 0 and '"state": "COMPLETED"' in r.stdout, log
+    assert "on 2 worker(s)" in log and "joint-posterior: chi2/nu" in log
+    gn = build_gn(spec)
+    direct = run_gn(gn, SerialEvaluator(gn.forward_factory.build()), GN_FE_CONFIG,
+                    str(tmp_path / "serial.nc"))  # fmt: skip
+    with xr.open_dataset(out) as ds:
+        np.testing.assert_allclose(ds.estimate.values, direct.theta, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ds.posterior_std.values, direct.std[: len(gn.layout)],
+                                   rtol=1e-6)  # fmt: skip

@@ -265,9 +265,12 @@ def project(small: dict, args) -> None:
     t_sec = args.basis_s + t_ident + small["io"]
     r, eff = args.ranks_per_job, args.efficiency
     t_sec_r = args.basis_s + t_sim / (r * eff) + static * args.static_s + small["io"]
+    from fem.case import load_case
+
+    km = args.sections * float(load_case("ca220").mast_x[-1]) / 1000.0
     print(
         f"\nProjection: {args.sections} sections of 22 spans ({FULL_PARAMETERS} parameters each, "
-        f"about {args.sections * 22 * 0.057:.0f} km), one section per Slurm job at a time"
+        f"{km:.0f} km of ca220 sections end to end), one section per Slurm job at a time"
     )
     print(
         f"- simulations per section: {full_runs:.0f} full + {restarted:.0f} restarted "

@@ -1,0 +1,80 @@
+"""The Prefect flow ``identify-line`` (Prefect's test harness, no server): two ca220-small
+sections as subflow runs ``section-s1``/``section-s2``, two at once, children of the line's
+flow run, with the line summary artifact; the line dataset equals ``catenary line``'s."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from catenary.cli import main
+from tests.conftest import FE_F_MAX_HZ
+from tests.test_line_run import CONFIG
+
+
+@pytest.fixture(scope="module")
+def harness(tmp_path_factory):
+    home = tmp_path_factory.mktemp("prefect-home")
+    old = os.environ.get("PREFECT_HOME")
+    os.environ["PREFECT_HOME"] = str(home)
+    from prefect.settings import PREFECT_HOME, temporary_settings
+    from prefect.testing.utilities import prefect_test_harness
+
+    with (
+        temporary_settings({PREFECT_HOME: str(home)}),
+        prefect_test_harness(server_startup_timeout=120),
+    ):
+        yield home
+    if old is None:
+        os.environ.pop("PREFECT_HOME", None)
+    else:
+        os.environ["PREFECT_HOME"] = old
+
+
+@pytest.mark.slow
+def test_line_flow_runs_sections_as_concurrent_subflows(harness, fe_reference, tmp_path):
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterKey
+
+    from flows.identify_line import identify_line_flow
+
+    _, cache, ref3 = fe_reference
+    ref4 = tmp_path / "s2.nc"
+    argv = ["synth", "ca220-small", "--seed", "4", "--dropper-spans", "3:3"]
+    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(ref4)]
+    assert main(argv) == 0
+    (tmp_path / "a4.toml").write_text(CONFIG)
+    manifest = tmp_path / "line.toml"
+    manifest.write_text(
+        '[line]\nname = "flow line"\noverlap_spans = 1\n'
+        + "".join(
+            f'[[section]]\nname = "{n}"\ncase = "ca220-small"\nrecords = ["{r}"]\n'
+            'algorithm = "A4"\nconfig = "a4.toml"\n'
+            for n, r in (("s1", ref3), ("s2", ref4))
+        )
+    )
+    opts = {"f_max": FE_F_MAX_HZ, "cache_dir": str(cache)}
+    out = tmp_path / "line.nc"
+    state = identify_line_flow(manifest=str(manifest), out=str(out), max_concurrent=2,
+                               forward_options=opts, return_state=True)  # fmt: skip
+    assert state.is_completed()
+    assert state.result()["status"] == {"s1": "finished", "s2": "finished"}
+    line_id = state.state_details.flow_run_id
+    with get_client(sync_client=True) as client:
+        runs = {r.name: r for r in client.read_flow_runs()}
+        assert {"section-s1", "section-s2"} <= set(runs)
+        for n in ("section-s1", "section-s2"):
+            parent = client.read_task_run(runs[n].parent_task_run_id)
+            assert parent.flow_run_id == line_id  # a subflow of the line's run
+        (art,) = client.read_artifacts(artifact_filter=ArtifactFilter(key=ArtifactFilterKey(
+            any_=["line-summary"])))  # fmt: skip
+        assert "| s1 | finished |" in art.data and "| s2 | finished |" in art.data
+    direct = tmp_path / "direct.nc"
+    argv = ["line", str(manifest), "--out", str(direct), "--f-max", str(FE_F_MAX_HZ)]
+    assert main([*argv, "--cache-dir", str(cache)]) == 0
+    with xr.open_dataset(out) as a, xr.open_dataset(direct) as b:
+        assert list(a.parameter.values) == list(b.parameter.values)
+        np.testing.assert_array_equal(a.estimate.values, b.estimate.values)

@@ -1,0 +1,91 @@
+"""identify-line on the single-node Slurm cluster (deploy/slurm/start-cluster.sh): each of two
+ca220-small sections is a run of a deployment on the Slurm pool, so each becomes its own Slurm
+job (submitted by the worker through flows.slurm_submit, run by srun); the line dataset equals
+``catenary line``'s. Skipped without a running cluster (CATENARY_TEST_SLURM=1 requires it)."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+import time
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from catenary.cli import main
+from tests.conftest import FE_F_MAX_HZ
+from tests.test_line_run import CONFIG
+from tests.test_slurm_cluster import ROOT, _slurm_up, needs_slurm
+
+
+@needs_slurm
+@pytest.mark.slow
+def test_line_sections_as_slurm_jobs(fe_reference, tmp_path):
+    from tests.test_prefect_crash import BIN, Server
+
+    assert _slurm_up()
+    _, cache, ref3 = fe_reference
+    ref4 = tmp_path / "s2.nc"
+    argv = ["synth", "ca220-small", "--seed", "4", "--dropper-spans", "3:3"]
+    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(ref4)]
+    assert main(argv) == 0
+    (tmp_path / "a4.toml").write_text(CONFIG)
+    manifest = tmp_path / "line.toml"
+    manifest.write_text(
+        '[line]\nname = "slurm line"\noverlap_spans = 1\n'
+        + "".join(
+            f'[[section]]\nname = "{n}"\ncase = "ca220-small"\nrecords = ["{r}"]\n'
+            'algorithm = "A4"\nconfig = "a4.toml"\n'
+            for n, r in (("s1", ref3), ("s2", ref4))
+        )
+    )
+    # one rank per job, so that the two section jobs fit the 2-core node at once
+    job_vars = {"ntasks": 1, "time_limit": "00:10:00", "job_name": "catenary-test-section",
+                "python": sys.executable, "workdir": str(ROOT)}  # fmt: skip
+    (tmp_path / "prefect.yaml").write_text(
+        "name: slurm-line-test\nprefect-version: 3.9.4\nbuild: null\npush: null\n"
+        f'pull:\n  - prefect.deployments.steps.set_working_directory:\n      directory: "{ROOT}"\n'
+        "deployments:\n  - name: identify-section-slurm\n"
+        "    entrypoint: flows/identify.py:identify_flow\n"
+        f"    work_pool: {{name: test-slurm, job_variables: {json.dumps(job_vars)}}}\n"
+    )
+    opts = {"f_max": FE_F_MAX_HZ, "cache_dir": str(cache)}
+    out = tmp_path / "line.nc"
+    params = {
+        "manifest": str(manifest),
+        "out": str(out),
+        "max_concurrent": 2,
+        "forward_options": opts,
+        "section_deployment": "identify/identify-section-slurm",
+    }
+    prefect = str(BIN / "prefect")
+    srv = Server(tmp_path)
+    try:
+        srv.start_server()
+        tpl = str(ROOT / "deploy/slurm/base-job-template.json")
+        srv.run(prefect, "work-pool", "create", "test-slurm", "--type", "process",
+                "--base-job-template", tpl)  # fmt: skip
+        srv.run(prefect, "--no-prompt", "deploy", "--prefect-file", str(tmp_path / "prefect.yaml"),
+                "--all", timeout=120)  # fmt: skip
+        srv.start("worker", prefect, "worker", "start", "--pool", "test-slurm", "--limit", "2")
+        r = srv.run(sys.executable, "-m", "flows.run_mpi", "identify-line", "--params",
+                    json.dumps(params), timeout=900)  # fmt: skip
+        assert '"state": "COMPLETED"' in r.stdout, r.stdout + r.stderr + srv.log("worker")
+        deadline = time.monotonic() + 60  # the runs complete before their jobs end
+        while srv.log("worker").count("ended with exit code") < 2 and time.monotonic() < deadline:
+            time.sleep(0.5)
+    finally:
+        srv.close()
+    worker_log = srv.log("worker")
+    jobs = re.findall(r"slurm_submit: job (\d+) submitted", worker_log)
+    assert len(set(jobs)) == 2, worker_log  # one Slurm job per section
+    for j in jobs:
+        assert f"job {j} ended with exit code 0" in worker_log
+    direct = tmp_path / "direct.nc"
+    argv = ["line", str(manifest), "--out", str(direct), "--f-max", str(FE_F_MAX_HZ)]
+    assert main([*argv, "--cache-dir", str(cache)]) == 0
+    with xr.open_dataset(out) as a, xr.open_dataset(direct) as b:
+        assert list(a.section_status.values) == ["finished", "finished"]
+        np.testing.assert_allclose(a.estimate.values, b.estimate.values, rtol=0, atol=1e-9)

@@ -154,7 +154,9 @@ def run_gn_identification(
         "n_units": len(records),
         "chi2_per_nu": [float(v) for v in result.fit.chi2_per_nu],
         "block_names": list(result.block_names),
-        "n_simulated": counts["simulations"] - counts["replayed"],
+        # evaluations = time simulations + static solves; computed = not replayed from journals
+        "n_evaluations": counts["simulations"] + counts["static_solves"],
+        "n_computed": counts["simulations"] + counts["static_solves"] - counts["replayed"],
         "n_replayed": counts["replayed"],
         "counts": counts,
         "n_workers": int(ev.n_workers),

@@ -345,6 +345,7 @@ def test_gn_flow_runs_one_task_per_window_and_equals_the_direct_run(
     assert sorted(set(names)) == sorted(["modal-basis", "prepare-gauss-newton", *GN_FE_STEPS])
     assert summary["steps"] == GN_FE_STEPS
     assert 0 < summary["n_replayed"] < 40  # window-04's batches journaled before the failure
+    assert summary["n_computed"] == summary["n_evaluations"] - summary["n_replayed"]
     # the direct run replays the flow's journals: every evaluation, same parameter vectors
     gn = build_gn(spec)
     direct_out = tmp_path / "flow-direct.nc"

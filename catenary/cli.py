@@ -7,23 +7,26 @@ Errors in user input are printed on one line (no traceback) with exit status 2.
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
 from catenary import __version__
-from catenary.commands import demo, identify, line, modes, plot, simulate, static, synth
 from fem.errors import UserError as ModelInputError
 from inverse.errors import UserError as IdentificationInputError
 
-COMMANDS = (static, modes, simulate, synth, identify, line, demo, plot)
+# command name -> module catenary.commands.<name>; imported only when needed (a command's
+# imports are its own: ``simulate`` does not load the identification or Prefect)
+COMMANDS = ("static", "modes", "simulate", "synth", "identify", "line", "demo", "plot")
 USER_ERRORS = (ModelInputError, IdentificationInputError)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every command, or of the command ``only`` alone (the one being run)."""
     p = argparse.ArgumentParser(prog="catenary", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"catenary {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    for command in COMMANDS:
-        command.add_parser(sub)
+    for name in COMMANDS if only is None else (only,):
+        importlib.import_module(f"catenary.commands.{name}").add_parser(sub)
     return p
 
 
@@ -33,7 +36,7 @@ def _follows_option(rest: list[str], i: int) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    parser = build_parser()
+    parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
     args, rest = parser.parse_known_args(argv)
     bad = [a for i, a in enumerate(rest) if not a.startswith("-") and not _follows_option(rest, i)]
     if bad:

@@ -11,6 +11,8 @@ deviations of dropper lengths (L_d) and bracket positions (H_mw, H_sa, Y_sa).
 from __future__ import annotations
 
 import hashlib
+import os
+import warnings
 import weakref
 from dataclasses import dataclass, replace
 
@@ -191,12 +193,84 @@ def design_constraints(model: Model) -> tuple[sp.csr_matrix, np.ndarray]:
     return C, np.array(rhs)
 
 
-def form_find(model: Model, comm: MPI.Comm, *, prefix: str = "formfind_") -> Design:
+def design_residuals(model: Model, design: Design) -> tuple[float, float]:
+    """What form-finding solves, evaluated at ``design``: the largest residual force of the
+    equilibrium (N) and the largest violation of the design conditions ``C u = b`` (m)."""
+    model = replace(model, dropper_compression_ratio=1.0)  # the branch form-finding solves on
+    delta0 = spring_offsets(model, design.hinge_offset, zero_deviations(model))
+    r, _ = residual(model, design.u, design.dropper_length, delta0)
+    C, b = design_constraints(model)
+    return float(np.max(np.abs(r))), float(np.max(np.abs(C @ design.u - b)))
+
+
+DESIGN_EQUILIBRIUM_ATOL = 1e-6  # N, the Newton tolerance of form-finding
+DESIGN_CONDITION_ATOL = 1e-9  # m, the design conditions C u = b
+
+
+def load_cached_design(path: str | os.PathLike, model: Model) -> Design:
+    """The design of ``model`` cached in ``path`` (:mod:`fem.design_cache`), checked.
+
+    Raises ValueError (naming the file and what failed) if the file is absent, unreadable,
+    stale, truncated or corrupt, or the design it holds is not an equilibrium meeting the
+    design conditions with this code (:func:`design_residuals`).
+    """
+    from fem.design_cache import read_design
+
+    design = Design(**read_design(path, model))
+    force, height = design_residuals(model, design)
+    if not (force < DESIGN_EQUILIBRIUM_ATOL and height < DESIGN_CONDITION_ATOL):
+        raise ValueError(
+            f"{path}: the design is not an equilibrium of this code (max residual {force:.2e} "
+            f"N, design conditions {height:.2e} m): stale"
+        )
+    return design
+
+
+def form_find(
+    model: Model,
+    comm: MPI.Comm,
+    *,
+    prefix: str = "formfind_",
+    cache_dir: str | os.PathLike | None = None,
+) -> Design:
     """Nominal dropper lengths meeting the design heights (see ``design_constraints``).
 
     Equilibrium and the design conditions are solved together by Newton's method on the
     augmented unknowns ``[u, L0]``, after a first equilibrium with guessed lengths.
+
+    With ``cache_dir`` the design is read from its cache file there when one holds a valid
+    design of ``model``, else computed and written (:mod:`fem.design_cache`). Collective:
+    rank 0 reads and checks the file and broadcasts the design or that there is none, so
+    every rank uses the same design or every rank joins the form-finding. The solver options
+    of ``prefix`` change only its rounding: a cached design is used whatever they are.
     """
+    if cache_dir is None:
+        return _form_find(model, comm, prefix)
+    from fem.design_cache import design_path, save_design
+
+    path = design_path(cache_dir, model)
+    design, reason = None, "absent"
+    if comm.Get_rank() == 0 and path.exists():
+        try:
+            design = load_cached_design(path, model)
+        except ValueError as exc:
+            reason = str(exc)
+    design = comm.bcast(design, root=0)
+    if design is not None:
+        return design
+    if reason != "absent":
+        warnings.warn(f"{reason}: form-finding again", stacklevel=2)
+    design = _form_find(model, comm, prefix)
+    if comm.Get_rank() == 0:
+        try:
+            save_design(path, model, design)
+        except OSError as exc:  # a read-only cache: form-find in every process
+            warnings.warn(f"{path}: cannot cache the design ({exc})", stacklevel=2)
+    comm.Barrier()  # on return the file is there for every rank
+    return design
+
+
+def _form_find(model: Model, comm: MPI.Comm, prefix: str) -> Design:
     mesh = model.mesh
     n, nd, ns = model.n_dof, mesh.n_droppers, mesh.n_steady_arms
     # designed droppers are all in tension: solve on the tension branch (smooth), check after

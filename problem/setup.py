@@ -102,7 +102,7 @@ def build_setup(spec: ForwardSpec, comm) -> ForwardSetup:
     init_petsc(spec.petsc_options, comm)
     case = load_case(spec.case)
     model = discretize(case, spec.element_size)
-    design = form_find(model, comm)
+    design = form_find(model, comm, cache_dir=spec.cache_dir)
     nominal = solve_static(model, design, None, comm)
     if spec.modes_file:
         basis = _load_basis_file(model, spec.modes_file)

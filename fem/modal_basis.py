@@ -412,7 +412,12 @@ def compute_modal_basis(
         status = comm.bcast(status, root=0)
         if status == "ok":
             # rank 0 verified the files; the others check header and size and map them
-            return basis if rank == 0 else load_cached_basis(cache_dir, fp, verify="header")
+            if rank != 0:
+                basis, status = _map_cached(cache_dir, fp)
+            status = _agreed_status(comm, status)
+            if status == "ok":
+                return basis
+            basis = None  # a rank could not open what rank 0 verified: every rank rebuilds
         rebuild_reason = status
 
     from fem.assembly import linearised_operators
@@ -439,6 +444,24 @@ def compute_modal_basis(
             save_cached_basis(basis, cache_dir)
         comm.Barrier()
         # from now on the basis is the shared memory map of the cache, as on a warm start
-        basis = load_cached_basis(cache_dir, fp, verify="header")
+        basis, status = _map_cached(cache_dir, fp)
+        status = _agreed_status(comm, status)
+        if status != "ok":  # on every rank alike
+            raise RuntimeError(f"{status}: the basis cache changed while it was being written")
         basis.info.update(info)
     return basis
+
+
+def _map_cached(cache_dir, fp: str) -> tuple[ModalBasis | None, str]:
+    """The cached basis mapped after a header and size check, and "ok"; or None and why."""
+    try:
+        return load_cached_basis(cache_dir, fp, verify="header"), "ok"
+    except ValueError as exc:
+        return None, str(exc)
+
+
+def _agreed_status(comm, status: str) -> str:
+    """ "ok" on every rank if every rank's ``status`` is "ok", else the first rank's failure:
+    the ranks act on one outcome (a file damaged while they open it cannot split them)."""
+    failures = [s for s in comm.allgather(status) if s != "ok"]
+    return failures[0] if failures else "ok"

@@ -133,10 +133,9 @@ def test_changed_geometry_or_case_invalidates(small, nominal, shared_dir):
     assert c.fingerprint not in (a.fingerprint, b.fingerprint)
 
 
-# Serial only. Under mpirun -n 2 this test damages the cache files *in place* on rank 0 while
-# rank 1 may still map them: a rank then failed the test and the next collective hung or
-# crashed (found in this session, not fixed: the product replaces cache files atomically, so
-# only an in-place damage of a mapped file meets it; see the closing note of the session).
+# Also under mpirun -n 2: rank 0 damages the cache files *in place* while the other rank runs;
+# the ranks must still take one decision (compute_modal_basis validates collectively).
+@pytest.mark.mpi
 @pytest.mark.parametrize("damage", ["truncate", "corrupt", "stale", "header", "metadata"])
 def test_damaged_file_is_rebuilt(nominal, shared_dir, damage):
     model, _, static = nominal
@@ -144,6 +143,7 @@ def test_damaged_file_is_rebuilt(nominal, shared_dir, damage):
     a = mb.compute_modal_basis(model, static, comm, n_modes=N_MODES, cache_dir=shared_dir)
     freq_a, shapes_a = a.frequency_hz.copy(), np.array(a.shapes)
     del a  # its memory map must not be read once the file is damaged
+    comm.Barrier()  # (truncating a file that another process still reads is a SIGBUS there)
     fp = mb.basis_fingerprint(model, static, n_modes=N_MODES)
     meta = mb.cache_path(shared_dir, fp)
     npy = mb.shapes_path(meta)
@@ -183,6 +183,34 @@ def test_damaged_file_is_rebuilt(nominal, shared_dir, damage):
     np.testing.assert_allclose(np.abs(b.shapes), np.abs(shapes_a), atol=1e-8)
     c = mb.load_cached_basis(shared_dir, fp, verify="full")  # valid again
     np.testing.assert_array_equal(c.shapes, b.shapes)
+
+
+@pytest.mark.mpi
+def test_ranks_take_one_decision_when_a_rank_cannot_open_the_cache(
+    nominal, shared_dir, monkeypatch
+):
+    """Rank 0 verified the files but another rank cannot open them (damaged in between,
+    injected here): every rank rebuilds, none returns a basis while another raises."""
+    comm = MPI.COMM_WORLD
+    if comm.Get_size() < 2:
+        pytest.skip("needs mpirun -n 2")
+    model, _, static = nominal
+    mb.compute_modal_basis(model, static, comm, n_modes=N_MODES, cache_dir=shared_dir)
+    real = mb.load_cached_basis
+    failures = iter([True])  # the first open on rank 1 fails, later ones succeed
+
+    def flaky(*args, **kwargs):
+        if next(failures, False):
+            raise ValueError("injected: cannot open")
+        return real(*args, **kwargs)
+
+    if comm.Get_rank() == 1:
+        monkeypatch.setattr(mb, "load_cached_basis", flaky)
+    n0 = mb.solve_count()
+    b = mb.compute_modal_basis(model, static, comm, n_modes=N_MODES, cache_dir=shared_dir)
+    assert mb.solve_count() == n0 + 1 and b.info["source"] == "solve"
+    assert b.info["cache_status"] == "injected: cannot open"
+    assert comm.allgather(b.info["source"]) == ["solve"] * comm.Get_size()
 
 
 @pytest.mark.mpi

@@ -231,13 +231,17 @@ def banded_cholesky(K: sp.spmatrix, perm: np.ndarray) -> BandedCholesky | None:
     perm = np.asarray(perm, dtype=np.int64)
     pos = np.empty(n, dtype=np.int64)
     pos[perm] = np.arange(n)
-    C = sp.coo_matrix(K)
-    C.sum_duplicates()
-    pr, pc = pos[C.row], pos[C.col]
+    C = sp.csr_matrix(K)  # no copy for a CSR matrix (the tangents are)
+    if not C.has_canonical_format:  # duplicates summed, so each band entry is set once
+        C = C.copy()
+        C.sum_duplicates()
+    row = np.repeat(np.arange(n, dtype=np.int64), np.diff(C.indptr))
+    pr, pc = pos[row], pos[C.indices]
     low = pr >= pc
-    b = int(np.max(pr[low] - pc[low], initial=0))
+    d, col = pr[low] - pc[low], pc[low]
+    b = int(np.max(d, initial=0))
     ab = np.zeros((b + 1, n))
-    ab[pr[low] - pc[low], pc[low]] = C.data[low]
+    ab[d, col] = C.data[low]
     try:
         with threadpool_limits(limits=1, user_api="blas"):
             L = sla.cholesky_banded(ab, lower=True, overwrite_ab=True, check_finite=False)

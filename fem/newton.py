@@ -125,11 +125,12 @@ def newton_solve(
         if it == max_it:
             break
         J = jacobian(x)
+        # tried at every iterate: a tangent that is indefinite far from the solution (slack
+        # droppers at the start of an as-built solve) is positive definite near it
         fac = _banded_factor(J, ordering) if banded else None
         if fac is not None:
             dx = fac.solve(-r)
-        else:
-            banded = False  # not positive definite: PETSc for the rest of this solve
+        else:  # not positive definite (or not serial): PETSc for this step
             A = csr_to_petsc(J, comm)
             ksp.setOperators(A)
             b = array_to_petsc(-r, comm)

@@ -58,6 +58,20 @@ def test_from_incumbent_equals_full_newton(small, incumbent):
     assert 0 <= fast.report.factorisations < fast.report.iterations
 
 
+def test_full_newton_from_the_incumbent_equals_the_solve_from_the_design(small, incumbent):
+    """``u0=incumbent.u``: full Newton from the incumbent's displacement (the cheapest start
+    for a candidate a few millimetres away) gives the solve from the design, in fewer steps."""
+    model, design = small
+    dev_inc, inc = incumbent
+    cand = _candidate(model, dev_inc)
+    full = solve_static(model, design, cand, MPI.COMM_SELF, atol=TIGHT)
+    near = solve_static(model, design, cand, MPI.COMM_SELF, u0=inc.u, atol=TIGHT)
+    assert np.max(np.abs(full.u - inc.u)) > 1e-3  # m: the candidate moves the wires
+    assert np.max(np.abs(near.u - full.u)) < 1e-9  # m
+    assert near.report.iterations < full.report.iterations
+    assert near.provenance == full.provenance
+
+
 def test_result_does_not_depend_on_what_ran_before(small, incumbent):
     model, design = small
     dev_inc, inc = incumbent

@@ -194,15 +194,22 @@ def basis_key(basis, n: int) -> tuple:
 
 
 def _dropper_rows(geo: PathGeometry, bdof: np.ndarray, Phi: np.ndarray) -> np.ndarray:
-    """(n_d, n) modal rows ``n_d . (Phi[contact end] - Phi[messenger end])`` (1/sqrt(kg))."""
+    """(n_d, n) modal rows ``n_d . (Phi[contact end] - Phi[messenger end])`` (1/sqrt(kg)).
 
-    def row_vectors(dofs: np.ndarray) -> np.ndarray:
-        r = _rows_of(bdof, dofs.ravel()).reshape(dofs.shape)
-        return np.where((r >= 0)[..., None], Phi[np.maximum(r, 0)], 0.0)
-
-    vc = row_vectors(geo.d_dof_c)  # (n_d, 3, n)
-    vm = row_vectors(geo.d_dof_m)
-    return np.ascontiguousarray(np.einsum("dc,dcn->dn", geo.d_n, vc - vm))
+    One component at a time, in place ((n_d, n) temporaries, not (n_d, 3, n)): the same
+    operations in the same order as the sum over the three components, bit for bit."""
+    rc = _rows_of(bdof, geo.d_dof_c.ravel()).reshape(geo.d_dof_c.shape)
+    rm = _rows_of(bdof, geo.d_dof_m.ravel()).reshape(geo.d_dof_m.shape)
+    out = np.zeros((len(rc), Phi.shape[1]))
+    for c in range(3):
+        a = Phi[np.maximum(rc[:, c], 0)]  # a fixed end (row -1) contributes zero
+        a[rc[:, c] < 0] = 0.0
+        b = Phi[np.maximum(rm[:, c], 0)]
+        b[rm[:, c] < 0] = 0.0
+        a -= b
+        a *= geo.d_n[:, c, None]
+        out += a
+    return out
 
 
 def residual_flexibility_key(model, static, basis, n: int, band: float) -> str:

@@ -6,8 +6,10 @@ commit, with its own cache folder), and prints per run the wall time of the comm
 loop the command reports (``simulated in X s``) and the peak RSS of the process.
 
 - cold: the basis is in the cache but nothing derived from it (residual flexibility, float32
-  rows): this checkout's runs use a temporary cache folder holding hard links to the basis
-  files only. A cold *basis* (the eigen solve, minutes) is not part of it.
+  rows) nor the form-found design: this checkout's runs use a temporary cache folder holding
+  hard links to the basis files only. A cold *basis* (the eigen solve, minutes) is not part
+  of it. Note: the basis fingerprint holds the case file's absolute path, so a "before"
+  checkout at another path computes its own basis on its first run (10 min on ca220).
 - warm: the same command again, everything cached.
 
 With ``--candidate`` it also times one identification candidate's static solve on the full

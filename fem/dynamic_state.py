@@ -9,13 +9,16 @@ format is the one written since restarts exist (no version attribute), so older 
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING
 
 import numpy as np
-import xarray as xr
 
 from fem.errors import UserError
 
-__all__ = ["DynamicState"]
+if TYPE_CHECKING:
+    import xarray as xr
+
+__all__ = ["ARRAY_FIELDS", "DynamicState"]
 
 # variable name in a file -> (field, dimension, units, dtype in memory)
 _VARIABLES = {
@@ -31,6 +34,9 @@ _VARIABLES = {
     "state_slack_count": ("slack_count", "state_dropper", "1", np.int64),
 }
 _ATTRS = {"step": int, "time_step": float, "speed": float, "x_start": float, "h_ref": float}
+# the arrays of a state, in the order of the kernel's ``fem.kernel_data.StateArrays`` (made
+# from this tuple, so the two lists cannot drift apart)
+ARRAY_FIELDS = tuple(name for name, *_rest in _VARIABLES.values())
 
 
 @dataclass
@@ -89,6 +95,8 @@ class DynamicState:
 
     def to_dataset(self) -> xr.Dataset:
         """The state as ``state_*`` variables and attributes (netCDF-safe)."""
+        import xarray as xr
+
         data = {}
         for var, (name, dim, units, dtype) in _VARIABLES.items():
             a = getattr(self, name)

@@ -12,6 +12,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from fem.dynamic_state import ARRAY_FIELDS
+
 __all__ = [
     "ActiveSet",
     "ContactPoint",
@@ -137,19 +139,11 @@ class Pantograph(NamedTuple):
     prescribed_force: np.ndarray
 
 
-class StateArrays(NamedTuple):
-    """The arrays of a ``fem.dynamic_state.DynamicState``, advanced in place."""
-
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    z: np.ndarray
-    zd: np.ndarray
-    zdd: np.ndarray
-    contact: np.ndarray
-    slack: np.ndarray
-    window: np.ndarray
-    slack_count: np.ndarray
+# The arrays of a ``fem.dynamic_state.DynamicState``, advanced in place: one field per name
+# of ``fem.dynamic_state.ARRAY_FIELDS`` (q, qd, qdd, z, zd, zdd, contact, slack, window,
+# slack_count), generated from it.
+StateArrays = NamedTuple("StateArrays", [(name, np.ndarray) for name in ARRAY_FIELDS])
+StateArrays.__doc__ = "The arrays of a ``fem.dynamic_state.DynamicState``, advanced in place."
 
 
 class Outputs(NamedTuple):

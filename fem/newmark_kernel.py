@@ -379,10 +379,7 @@ def run_modal(
         nx = sys.node_x[sys.wire_start[w] : sys.wire_start[w + 1]]
         if not (nx[0] <= x0 + speed * state.step * dt and x_last < nx[-1]):
             raise ValueError(f"pantograph path [{x0}, {x_last}] m leaves contact wire {w + 1}")
-    arrays = kd.StateArrays(
-        state.q, state.qd, state.qdd, state.z, state.zd, state.zdd,
-        state.contact, state.slack, state.window, state.slack_count,
-    )  # fmt: skip
+    arrays = kd.StateArrays(*(getattr(state, name) for name in kd.StateArrays._fields))
     work = _work_arrays(sys.n_modes, sys.d_x.shape[0], nsa, sys.wire_start)
     n_fail = time_loop(modal, wires, droppers, arms, panto, run, arrays, out, work)
     state.step += int(n_steps)

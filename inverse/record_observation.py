@@ -44,6 +44,8 @@ class RecordObservation:
         required with it.
     estimate : nuisances estimated (subset of offset, shift, stretch); the others stay 0.
     key : observable holding the simulated force (``"force"`` = ``ForwardResult.force``).
+    height_key : observable holding the simulated contact height (a record at another speed
+        than the forward's first: its own run's).
     """
 
     dynamic = True
@@ -65,10 +67,12 @@ class RecordObservation:
         contact_height_std: float | np.ndarray | None = None,
         estimate: tuple[str, ...] = ("offset", "shift", "stretch"),
         key: str = "force",
+        height_key: str = "contact_height",
     ):
         self.name = name
         self.model_x = np.asarray(model_x, dtype=float)
         self.key = key
+        self.height_key = height_key
         self.anchor = 0.5 * (float(sector[0]) + float(sector[1]))
         self.step = nyquist_step(speed, dt, cutoff_hz)
         noise = filter_noise(filt, dt) if filt is not None else None
@@ -140,7 +144,7 @@ class RecordObservation:
             out.append(
                 sample_aligned(
                     self.model_x,
-                    self._signal(result, "contact_height"),
+                    self._signal(result, self.height_key),
                     xd,
                     a["shift"],
                     a["stretch"],
@@ -152,7 +156,7 @@ class RecordObservation:
     def nuisance_jacobian(self, result: ForwardResult, nuisance: np.ndarray) -> np.ndarray:
         a = self._alignment(nuisance)
         xd = self.blocks[0].x
-        keys = [self.key] + (["contact_height"] if len(self.blocks) > 1 else [])
+        keys = [self.key] + ([self.height_key] if len(self.blocks) > 1 else [])
         rows = []
         for b, key in enumerate(keys):
             dshift, dstretch = alignment_jacobian(

@@ -42,6 +42,11 @@ class CatenaryForward:
     base_theta : full-layout values of the parameters that are not variables (m, default 0).
     restart : use the causality restart for requests that carry ``restart_x``.
     comm : communicator of the static solves (one rank: ``MPI.COMM_SELF``).
+    survey_points : ``(x, wire, quantity)`` points whose static values go to ``"survey"``.
+    speeds_kmh : speeds (km/h) to simulate each candidate at (default: the case speed only).
+        The run at the case speed gives ``ForwardResult.force`` and ``"contact_height"``;
+        another speed v gives the observables :func:`force_key` (v) and
+        :func:`height_key` (v), on its own grid :func:`speed_grid` (v).
     """
 
     def __init__(
@@ -55,6 +60,7 @@ class CatenaryForward:
         comm: MPI.Comm | None = None,
         cache_size: int = 4,
         survey_points: list | tuple = (),
+        speeds_kmh: list | tuple | None = None,
     ):
         self.setup = setup
         self.layout = layout
@@ -66,6 +72,11 @@ class CatenaryForward:
         self._cache: OrderedDict[bytes, xr.Dataset] = OrderedDict()
         self._cache_size = cache_size
         self.survey_points = [tuple(p) for p in survey_points]
+        case_kmh = setup.case.simulation.speed_kmh
+        self.speeds_kmh = tuple(
+            float(v) for v in (speeds_kmh if speeds_kmh is not None else (case_kmh,))
+        )
+        self.grids = {v: speed_grid(setup, v) for v in self.speeds_kmh}
         self.n_static = 0
         self.n_simulations = 0
         self.n_restarts = 0
@@ -86,8 +97,9 @@ class CatenaryForward:
         *,
         float64: bool = False,
         static: StaticState | None = None,
+        speed_kmh: float | None = None,
     ) -> xr.Dataset:
-        """Simulate the catenary of ``theta_full``.
+        """Simulate the catenary of ``theta_full`` (at ``speed_kmh``, default the case's).
 
         With ``restart_x`` and the incumbent the candidate modifies, the run restarts from the
         incumbent's state saved at ``restart_x`` (computed once per incumbent and cached, on
@@ -99,6 +111,8 @@ class CatenaryForward:
         kw = {"n_modes": s.n_modes, "basis_static": s.nominal}
         if float64:  # the exact modal algebra (Jacobian columns of Gauss-Newton)
             kw["float32_rows"] = False
+        if speed_kmh is not None:
+            kw["speed_kmh"] = float(speed_kmh)
         x_start = time_grid(s.case).x_start
         static = self.static_state(theta_full) if static is None else static
         if (
@@ -108,7 +122,7 @@ class CatenaryForward:
             or restart_x <= x_start + 1.0
         ):
             return simulate(s.model, static, s.basis, **kw)
-        key = self._key(incumbent_full, restart_x, float64)
+        key = self._key(incumbent_full, restart_x, float64, speed_kmh)
         base = self._cache.get(key)
         if base is None:
             inc_static = self.static_state(incumbent_full)
@@ -120,21 +134,27 @@ class CatenaryForward:
         self.n_restarts += 1
         return simulate(s.model, static, s.basis, state=base, history=base, **kw)
 
-    def _key(self, incumbent_full: np.ndarray, restart_x: float, float64: bool) -> bytes:
+    def _key(
+        self, incumbent_full: np.ndarray, restart_x: float, float64: bool, speed_kmh=None
+    ) -> bytes:
         h = hashlib.sha256(np.ascontiguousarray(incumbent_full, dtype=float).tobytes())
         h.update(np.float64(restart_x).tobytes())
         h.update(b"f64" if float64 else b"f32")
+        if speed_kmh is not None:
+            h.update(np.float64(speed_kmh).tobytes())
         return h.digest()
 
-    def force(self, ds: xr.Dataset) -> np.ndarray:
-        """Filtered contact force of a run on ``x_grid`` (N)."""
-        return np.interp(self.x_grid, ds.x.values, ds.contact_force_filtered.values)
+    def force(self, ds: xr.Dataset, x_grid: np.ndarray | None = None) -> np.ndarray:
+        """Filtered contact force of a run on ``x_grid`` (default: the case speed's, N)."""
+        x_grid = self.x_grid if x_grid is None else x_grid
+        return np.interp(x_grid, ds.x.values, ds.contact_force_filtered.values)
 
-    def contact_height(self, ds: xr.Dataset) -> np.ndarray:
+    def contact_height(self, ds: xr.Dataset, x_grid: np.ndarray | None = None) -> np.ndarray:
         """Height of the contact wire the head touches (the lower one) on ``x_grid`` (m), as a
         measuring pantograph records it."""
+        x_grid = self.x_grid if x_grid is None else x_grid
         z = np.min(ds.wire_height_at_contact.values, axis=1)
-        return np.interp(self.x_grid, ds.x.values, z)
+        return np.interp(x_grid, ds.x.values, z)
 
     def __call__(self, req: EvalRequest) -> ForwardResult:
         """Static solve, survey values, and (unless ``req.static_only``) the dynamics.
@@ -155,14 +175,27 @@ class CatenaryForward:
         n_restarts = self.n_restarts
         inc = None if req.incumbent is None else self.full_theta(req.incumbent)
         f64 = bool(getattr(req, "jacobian", False))
-        ds = self.run(theta, req.restart_x, inc, float64=f64, static=static)
-        self.n_simulations += 1
-        obs["contact_height"] = self.contact_height(ds)
+        case_kmh = self.setup.case.simulation.speed_kmh
+        force = np.zeros(0)
+        sim_wall = 0.0
+        for v in self.speeds_kmh:
+            at_case = force_key(v, case_kmh) == "force"
+            ds = self.run(theta, req.restart_x, inc, float64=f64, static=static,
+                          speed_kmh=None if at_case else v)  # fmt: skip
+            self.n_simulations += 1
+            sim_wall += float(ds.attrs.get("wall_time_s", 0.0))
+            grid = self.x_grid if at_case else self.grids[v]
+            if at_case:
+                force = self.force(ds, grid)
+            else:
+                obs[force_key(v, case_kmh)] = self.force(ds, grid)
+            obs[height_key(v, case_kmh)] = self.contact_height(ds, grid)
         info = {
             "restarted": int(self.n_restarts > n_restarts),
-            "sim_wall_s": float(ds.attrs.get("wall_time_s", 0.0)),
+            "sim_wall_s": sim_wall,
+            "speeds": len(self.speeds_kmh),
         }
-        return ForwardResult(self.force(ds), time.perf_counter() - t0, info, obs)
+        return ForwardResult(force, time.perf_counter() - t0, info, obs)
 
 
 def sample_grid(setup: ForwardSetup) -> np.ndarray:
@@ -170,12 +203,41 @@ def sample_grid(setup: ForwardSetup) -> np.ndarray:
     return time_grid(setup.case).x
 
 
+SPEED_TOLERANCE_KMH = 0.5  # km/h: a record within this of a speed is simulated at it
+
+
+def speed_grid(setup: ForwardSetup, speed_kmh: float) -> np.ndarray:
+    """x of the samples of a run at ``speed_kmh`` (km/h; same start, end and time step, m)."""
+    return time_grid(setup.case, speed_kmh=float(speed_kmh)).x
+
+
+def force_key(speed_kmh: float, case_speed_kmh: float) -> str:
+    """Observable name of the filtered force at ``speed_kmh``: ``"force"`` at the case speed
+    (``ForwardResult.force``), else ``"force@160"`` (km/h)."""
+    if abs(float(speed_kmh) - float(case_speed_kmh)) <= SPEED_TOLERANCE_KMH:
+        return "force"
+    return f"force@{float(speed_kmh):g}"
+
+
+def height_key(speed_kmh: float, case_speed_kmh: float) -> str:
+    """Observable name of the contact height at ``speed_kmh`` (``"contact_height"`` at the case
+    speed, else ``"contact_height@160"``)."""
+    k = force_key(speed_kmh, case_speed_kmh)
+    return "contact_height" if k == "force" else f"contact_height@{k[6:]}"
+
+
 def make_forward(
-    spec: dict, names: list[str], survey_points: list | None = None
+    spec: dict,
+    names: list[str],
+    survey_points: list | None = None,
+    speeds_kmh: list | None = None,
+    base_theta: list | None = None,
 ) -> CatenaryForward:
     """Forward factory of every rank: the FE forward of ``spec`` (a :class:`ForwardSpec` dict)
     over the parameters ``names`` (and the survey values at ``survey_points``, ``(x, wire,
-    quantity)``); case, model and basis built once per process."""
+    quantity)``; runs at each of ``speeds_kmh``, default the case speed; ``base_theta``: the
+    full-layout values of the parameters that are not variables, m, default 0); case, model and
+    basis built once per process."""
     from mpi4py import MPI
 
     fspec = ForwardSpec.from_dict(spec)
@@ -183,5 +245,7 @@ def make_forward(
     setup = shared_setup(fspec)
     layout = setup.layout_full.subset(list(names))
     return CatenaryForward(
-        setup, layout, sample_grid(setup), restart=fspec.restart, survey_points=survey_points or ()
-    )
+        setup, layout, sample_grid(setup), restart=fspec.restart,
+        survey_points=survey_points or (), speeds_kmh=speeds_kmh,
+        base_theta=None if base_theta is None else np.asarray(base_theta, dtype=float),
+    )  # fmt: skip

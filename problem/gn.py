@@ -25,16 +25,25 @@ from inverse.gn_parameters import GNParameters
 from inverse.io import write_dataset_atomic
 from inverse.mpi_evaluator import ForwardFactory
 from inverse.record_observation import RecordObservation
-from inverse.reference import load_reference
+from inverse.reference import load_reference, read_record
 from inverse.residuals import ObservationSet
 from inverse.store import run_key
 from inverse.survey import SurveyObservation, read_survey
-from problem.forward import sample_grid
+from problem.forward import SPEED_TOLERANCE_KMH, force_key, height_key, sample_grid, speed_grid
 from problem.identification import identification_layout, true_theta_of
+from problem.runs import geometry_fingerprint
 from problem.setup import shared_setup
 from problem.spec import IdentificationSpec
 
-__all__ = ["GNSetup", "build_gn", "record_noise_std", "run_gn"]
+__all__ = [
+    "GNSetup",
+    "build_gn",
+    "check_records_agree",
+    "check_spans_covered",
+    "record_geometry",
+    "record_noise_std",
+    "run_gn",
+]
 
 DEFAULT_FORCE_STD_N = 1.0  # N, raw noise std of a record that does not say
 
@@ -86,6 +95,68 @@ def _contact_height(path: str, grid: np.ndarray):
         return np.interp(grid, x, da.values), float(da.attrs["std"])
 
 
+def record_geometry(path: str) -> str | None:
+    """The geometry fingerprint of a record: its ``geometry_fingerprint`` attribute, else that of
+    its ``true_parameters`` (a synthetic record), else None (a measured record)."""
+    if not str(path).endswith(".nc"):
+        return None
+    import xarray as xr
+
+    try:
+        with xr.open_dataset(path) as ds:
+            if "geometry_fingerprint" in ds.attrs:
+                return str(ds.attrs["geometry_fingerprint"])
+            if "true_parameters" in ds and "parameter" in ds:
+                names = [str(n) for n in ds["parameter"].values]
+                return geometry_fingerprint(
+                    str(ds.attrs.get("case", "")), names, ds["true_parameters"].values
+                )
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+def check_records_agree(records: list[tuple[str, float, str | None]]) -> None:
+    """Refuse records of different catenaries: ``(path, speed km/h, geometry fingerprint or
+    None)`` each; two fingerprints that differ (at the same speed or not) are an error, and so
+    are two records with the same file name (their nuisances would share a name)."""
+    seen: dict[str, str] = {}
+    for path, _, _ in records:
+        name = Path(path).name
+        if name in seen:
+            raise UserError(
+                f"--reference: {path} and {seen[name]} have the same file name (rename one: "
+                "the file name labels the record's nuisances and chi2)"
+            )
+        seen[name] = path
+    known = [(p, v, g) for p, v, g in records if g is not None]
+    for p, v, g in known[1:]:
+        p0, v0, g0 = known[0]
+        if g != g0:
+            same = "at the same speed" if abs(v - v0) <= SPEED_TOLERANCE_KMH else "at"
+            raise UserError(
+                f"--reference: {p} ({v:g} km/h) and {p0} ({v0:g} km/h) {same} record different "
+                f"geometries (geometry_fingerprint {g[:12]} vs {g0[:12]}): records fitted "
+                "together must be of one catenary"
+            )
+
+
+def check_spans_covered(source: str, data_x: np.ndarray, spans, mast_x) -> None:
+    """Refuse a record whose data points (x, m) do not cover the identified spans (to within
+    one data spacing at either end)."""
+    s0, s1 = spans
+    x0, x1 = float(mast_x[s0 - 1]), float(mast_x[s1])
+    data_x = np.asarray(data_x, dtype=float)
+    tol = float(np.median(np.diff(data_x))) if data_x.size > 1 else 0.0
+    data_range = (float(data_x[0]), float(data_x[-1]))
+    if data_range[0] > x0 + tol or data_range[1] < x1 - tol:
+        raise UserError(
+            f"{source}: sector: the record's data cover x {data_range[0]:.2f}..{data_range[1]:.2f}"
+            f" m, not the identified spans {s0}..{s1} (x {x0:.2f}..{x1:.2f} m): choose --spans "
+            "inside the record's sector"
+        )
+
+
 def build_gn(
     spec: IdentificationSpec | dict,
     *,
@@ -105,31 +176,48 @@ def build_gn(
     filt = functools.partial(lowpass, cutoff_hz=sim.filter_cutoff_hz)
     observations = []
     truth = None
+    case_kmh = float(sim.speed_kmh)
+    speeds: list[float] = []  # km/h the forward simulates (one per distinct record speed)
+    spans = spec.spans if spec.spans is not None else case.identified_spans
+    seen = []
     for rec in spec.records:
+        raw = read_record(rec.path, rec.speed_kmh)
+        v = case_kmh if raw.speed is None else 3.6 * raw.speed
+        if not 0.0 < v <= 500.0:
+            raise UserError(f"{rec.path}: speed: {v:g} km/h outside the allowed (0, 500] km/h")
+        v = next((u for u in speeds if abs(u - v) <= SPEED_TOLERANCE_KMH), v)
+        if v not in speeds:
+            speeds.append(v)
+        seen.append((rec.path, v, record_geometry(rec.path)))
+        key = force_key(v, case_kmh)
+        rec_grid = grid if key == "force" else speed_grid(setup, v)
         ref = load_reference(
-            rec.path, grid, sector, sim.speed_kmh, speed_kmh=rec.speed_kmh,
+            rec.path, rec_grid, sector, v, speed_kmh=rec.speed_kmh,
             x_at_t0=time_grid(case).x_start,
         )  # fmt: skip
-        ch, ch_std = _contact_height(rec.path, grid)
-        observations.append(
-            RecordObservation(
-                Path(rec.path).name,
-                grid,
-                ref.x,
-                ref.force,
-                sector,
-                ref.speed,
-                sim.time_step,
-                record_noise_std(rec.path, rec.std if rec.std is not None else force_std),
-                filt,
-                cutoff_hz=sim.filter_cutoff_hz,
-                contact_height=ch,
-                contact_height_std=ch_std,
-                estimate=estimate_nuisances,
-            )  # fmt: skip
-        )
+        ch, ch_std = _contact_height(rec.path, rec_grid)
+        obs = RecordObservation(
+            Path(rec.path).name,
+            rec_grid,
+            ref.x,
+            ref.force,
+            sector,
+            ref.speed,
+            sim.time_step,
+            record_noise_std(rec.path, rec.std if rec.std is not None else force_std),
+            filt,
+            cutoff_hz=sim.filter_cutoff_hz,
+            contact_height=ch,
+            contact_height_std=ch_std,
+            estimate=estimate_nuisances,
+            key=key,
+            height_key=height_key(v, case_kmh),
+        )  # fmt: skip
+        check_spans_covered(rec.path, obs.blocks[0].x, spans, case.mast_x)
+        observations.append(obs)
         if truth is None:
             truth = true_theta_of(rec.path, layout)
+    check_records_agree(seen)
     points = []
     x_range = (float(case.mast_x[0]), float(case.mast_x[-1]))
     for obs in spec.observations:
@@ -145,7 +233,12 @@ def build_gn(
         raise UserError("identify GN: give one survey file (merge several into one)")
     factory = ForwardFactory(
         "problem.forward:make_forward",
-        {"spec": spec.forward.to_dict(), "names": list(layout.names), "survey_points": points},
+        {
+            "spec": spec.forward.to_dict(),
+            "names": list(layout.names),
+            "survey_points": points,
+            "speeds_kmh": speeds if speeds and speeds != [case_kmh] else None,
+        },
     )
     problem = GNProblem(GNParameters.from_layout(layout), ObservationSet(observations))
     key = run_key(

@@ -18,6 +18,7 @@ from problem.parameters import DROPPER_DRAWS, as_built_reference
 from problem.setup import ForwardSetup
 
 __all__ = [
+    "geometry_fingerprint",
     "parse_range",
     "simulate_geometry",
     "synthesise",
@@ -37,6 +38,17 @@ def parse_range(text: str | None, option: str = "--spans") -> tuple[int, int] | 
     if a > b:
         raise UserError(f"{option}: FIRST must be <= LAST, got {text!r}")
     return a, b
+
+
+def geometry_fingerprint(case_name: str, names, theta) -> str:
+    """sha256 (hex) of a case name and its geometry deviations (parameter names and values, m,
+    rounded to 1 nm): records of one as-built catenary share it, whatever their speed."""
+    import hashlib
+
+    h = hashlib.sha256(str(case_name).encode())
+    for n, v in zip(names, np.asarray(theta, dtype=float), strict=True):
+        h.update(f"{n}={round(float(v) * 1e9)};".encode())
+    return h.hexdigest()
 
 
 def _label(ds: xr.Dataset, setup: ForwardSetup, **attrs) -> xr.Dataset:
@@ -86,6 +98,7 @@ def synthesise(
     dropper_spans: str = "identified",
     bracket_masts: str = "all",
     dropper_draw: str = "independent",
+    speed_kmh: float | None = None,
 ) -> xr.Dataset | None:
     """The as-built reference run: Table 3 brackets + seeded dropper deviations (+ noise).
 
@@ -98,6 +111,8 @@ def synthesise(
         Table 3 deviations (a reduced sector without unidentified deviations elsewhere).
     dropper_draw : 'independent' (one draw per dropper) or 'paired' (one per position, both
         wires alike); see :func:`problem.parameters.as_built_reference`.
+    speed_kmh : km/h of the run (default: the case's). The record carries
+        ``geometry_fingerprint`` (:func:`geometry_fingerprint` of its truth).
     """
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise UserError(f"--seed: must be an integer >= 0, got {seed!r}")
@@ -117,7 +132,7 @@ def synthesise(
         keep, at = (spans, p.span) if p.kind == "L_d" else (masts, p.mast)
         if keep is not None and not keep[0] <= at <= keep[1]:
             theta[i] = 0.0
-    ds = simulate_geometry(setup, theta, comm)
+    ds = simulate_geometry(setup, theta, comm, speed_kmh=speed_kmh)
     if ds is None:
         return None
     if noise_std > 0:
@@ -137,6 +152,7 @@ def synthesise(
         dropper_spans=str(dropper_spans),
         bracket_masts=str(bracket_masts),
         noise_std_N=float(noise_std),
+        geometry_fingerprint=geometry_fingerprint(case.name, setup.layout_full.names, theta),
         title=f"synthetic as-built reference of case {case.name}",
     )
     return ds

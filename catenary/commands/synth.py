@@ -39,6 +39,7 @@ def add_parser(sub) -> None:
         "--contact-height", action="store_true",
         help="add the contact-wire height under the pantograph to the record",
     )  # fmt: skip
+    s.add_argument("--speed", type=float, default=None, help="km/h of the run (case default)")
     s.add_argument("--contact-height-std", type=float, default=1e-3, help="m, its noise std")
     add_modes(s)
     s.add_argument("--out", required=True, help="output netCDF file")
@@ -50,7 +51,7 @@ def run(args) -> int:
     setup = build_setup(forward_spec(args), comm)
     ds = synthesise(
         setup, comm, seed=args.seed, noise_std=args.noise_std, dropper_spans=args.dropper_spans,
-        bracket_masts=args.bracket_masts, dropper_draw=args.dropper_draw,
+        bracket_masts=args.bracket_masts, dropper_draw=args.dropper_draw, speed_kmh=args.speed,
     )  # fmt: skip
     if ds is None:
         return 0

@@ -1,4 +1,4 @@
-"""``catenary`` command line: static, modes, simulate, synth, identify, demo, plot.
+"""``catenary`` command line: static, modes, simulate, synth, identify, identifiability, demo, plot.
 
 Unknown options that start with ``-`` are handed to PETSc (e.g. ``-static_ksp_type gmres``).
 Errors in user input are printed on one line (no traceback) with exit status 2.
@@ -10,11 +10,21 @@ import argparse
 import sys
 
 from catenary import __version__
-from catenary.commands import demo, identify, line, modes, plot, simulate, static, synth
+from catenary.commands import (
+    demo,
+    identifiability,
+    identify,
+    line,
+    modes,
+    plot,
+    simulate,
+    static,
+    synth,
+)
 from fem.errors import UserError as ModelInputError
 from inverse.errors import UserError as IdentificationInputError
 
-COMMANDS = (static, modes, simulate, synth, identify, line, demo, plot)
+COMMANDS = (static, modes, simulate, synth, identify, identifiability, line, demo, plot)
 USER_ERRORS = (ModelInputError, IdentificationInputError)
 
 

@@ -1,4 +1,5 @@
-"""``catenary plot``: a figure of any result file (static.nc, run.nc, identify.nc)."""
+"""``catenary plot``: a figure of any result file (static.nc, run.nc, identify.nc,
+ident.nc)."""
 
 from __future__ import annotations
 
@@ -39,6 +40,10 @@ def plot_file(path: str | Path, out: str | None = None) -> str:
         from catenary.plot_gn import plot_gn
 
         plot_gn(ds, out)
+    elif kind == "identifiability":
+        from catenary.plot_identifiability import plot_identifiability
+
+        plot_identifiability(ds, out)
     elif kind == "identify":
         from catenary.plot_identify import plot_identify
 
@@ -46,8 +51,8 @@ def plot_file(path: str | Path, out: str | None = None) -> str:
         plot_identify(str(path), out)
     else:
         raise UserError(
-            f"{path}: attribute catenary_kind: expected 'static', 'run', 'identify' or "
-            f"'identify-gn', got {kind!r}"
+            f"{path}: attribute catenary_kind: expected 'static', 'run', 'identify', "
+            f"'identify-gn' or 'identifiability', got {kind!r}"
         )
     return out
 

@@ -36,6 +36,7 @@ from problem.setup import shared_setup
 from problem.spec import IdentificationSpec
 
 __all__ = [
+    "BatchLog",
     "GNSetup",
     "build_gn",
     "check_records_agree",
@@ -248,13 +249,37 @@ def build_gn(
     return GNSetup(spec, problem, layout, factory, truth, key)
 
 
+class BatchLog:
+    """An evaluator that passes batches on and logs their sizes (and, from an MPI evaluator,
+    the evaluations of each rank): how the work was shared, for ``identify.nc``."""
+
+    def __init__(self, evaluator):
+        self.evaluator = evaluator
+        self.batch_sizes: list[int] = []
+
+    def map(self, requests):
+        requests = list(requests)
+        self.batch_sizes.append(len(requests))
+        return self.evaluator.map(requests)
+
+    @property
+    def per_rank(self) -> list[int]:
+        """Evaluations done by each rank (one entry for a serial evaluator)."""
+        ranks = getattr(self.evaluator, "rank_simulations", None)
+        return list(ranks) if ranks is not None else [sum(self.batch_sizes)]
+
+
 def run_gn(gn: GNSetup, evaluator, config: dict | None, out: str):
-    """Run Gauss-Newton and write ``out``; returns the :class:`inverse.gauss_newton.GNResult`."""
+    """Run Gauss-Newton and write ``out``; returns the :class:`inverse.gauss_newton.GNResult`.
+
+    ``out`` also records how the evaluations went out: batch count, largest batch (a Jacobian:
+    all columns of an iteration in one batch) and the evaluations of each rank."""
     cfg = GNConfig.from_dict((config or {}).get("gn", {}))
     out = Path(out)
     journal_dir = out.with_name(f"{out.stem}.gn-journal")
     key = run_key(base=gn.key, config=cfg.to_dict())
-    result = identify_gn(gn.problem, evaluator, config=cfg, journal_dir=journal_dir, key=key)
+    log = BatchLog(evaluator)
+    result = identify_gn(gn.problem, log, config=cfg, journal_dir=journal_dir, key=key)
     from inverse.identify import software_version
 
     ds = gn_dataset(result, gn.problem, truth=gn.truth)
@@ -262,6 +287,8 @@ def run_gn(gn: GNSetup, evaluator, config: dict | None, out: str):
         Conventions="CF-1.8", catenary_kind="identify-gn", algorithm="GN",
         case=gn.layout.case_name, software_version=software_version(), run_key=key,
         config=str(cfg.to_dict()), spec=gn.spec.to_json(),
+        n_batches=len(log.batch_sizes), largest_batch=max(log.batch_sizes, default=0),
+        evaluations_per_rank=np.array(log.per_rank, dtype=np.int64),
     )  # fmt: skip
     write_dataset_atomic(ds, out)
     return result

@@ -5,6 +5,8 @@ versus simulation time, per-rank memory.
     python benchmarks/scaling.py --k 8 --delay 1 --ranks 1 2
     python benchmarks/scaling.py --fem --case ca220 --reference ref.nc --n-modes 12000
                                                  # the FE forward (problem.identification)
+    python benchmarks/scaling.py --jacobian [...]  # a Gauss-Newton Jacobian batch instead:
+                                                 # benchmarks/jacobian_scaling.py [...]
 
 The driver starts ``mpirun -n R python benchmarks/scaling.py --child ...`` for each R and prints a
 table. The toy forward costs microseconds, so ``--delay`` adds a sleep per simulation to stand in
@@ -98,6 +100,12 @@ def child(args) -> None:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--jacobian" in argv:  # thin dispatch: the Gauss-Newton Jacobian batch
+        sys.path.insert(0, str(ROOT / "benchmarks"))
+        import jacobian_scaling
+
+        return jacobian_scaling.main([a for a in argv if a != "--jacobian"])
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--k", type=int, default=4, help="candidates in the batch")
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])

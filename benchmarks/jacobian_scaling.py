@@ -1,0 +1,241 @@
+"""One Gauss-Newton Jacobian batch on 1 and 2 MPI ranks: wall time, parallel efficiency, the
+rank-0 serial part, and a projection to 16 and 64 ranks from the measured costs; BO's
+``ask(n_points=k)`` cost beside it.
+
+    python benchmarks/jacobian_scaling.py                     # ca220-small, spans 3:4, 20 Hz
+    python benchmarks/jacobian_scaling.py --case ca220 --n-modes 12000 --spans 8:18 \\
+        --max-columns 8 --ranks 2                             # full-case costs, projected
+
+The driver starts ``mpirun -n R python benchmarks/jacobian_scaling.py --child ...`` for each R.
+A child builds the FE forward of the case (``problem.identifiability``: the force at the case
+speed, its nuisances, all parameters of the spans: droppers and masts), warms every rank up (one
+full run each: numba, basis rows), then times one ``jacobian_at`` at the design through the
+``MPIEvaluator``: one full run, then all columns as one batch (forward differences, restarted
+one span before the parameter's span, ``restart_per = "span"``). Each rank computes the
+incumbent's state once per restart position it meets (the forward caches it per process).
+
+Projection (n ranks, m columns shared round-robin as ``MPIEvaluator`` does): a rank's batch time
+is the sum of its columns' measured costs plus one incumbent run per restart position among them;
+an iteration adds the rank-0 serial part (the trial step's full run, the step's linear algebra,
+prediction and whitening). ``--max-columns K`` measures K columns spread over the spans and
+projects the costs to all m columns.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+
+class _TimedEvaluator:
+    """Passes batches on; logs (size, wall s) of each."""
+
+    def __init__(self, evaluator):
+        self.evaluator = evaluator
+        self.batches: list[tuple[int, float]] = []
+        self.results = []
+
+    def map(self, requests):
+        requests = list(requests)
+        t0 = time.perf_counter()
+        out = self.evaluator.map(requests)
+        self.batches.append((len(requests), time.perf_counter() - t0))
+        self.results.append((requests, out))
+        return out
+
+
+def child(args) -> None:
+    import numpy as np
+    from mpi4py import MPI
+
+    from inverse.evaluator import EvalRequest
+    from inverse.gauss_newton import GNConfig, GNProblem, jacobian_at
+    from inverse.mpi_evaluator import MPIEvaluator, serve_forever
+    from inverse.posterior import laplace_covariance
+    from inverse.residuals import ObservationSet
+    from problem.identifiability import FE_JACOBIAN, _records, build_identifiability
+    from problem.runs import parse_range
+    from problem.setup import build_setup, init_petsc
+    from problem.spec import ForwardSpec, default_cache_dir
+
+    comm = MPI.COMM_WORLD
+    init_petsc((), comm)
+    spec = ForwardSpec(args.case, n_modes=args.n_modes, f_max=args.f_max,
+                       cache_dir=args.cache_dir or default_cache_dir())  # fmt: skip
+    setup = build_setup(spec, comm)
+    if comm.rank != 0:
+        serve_forever(comm)
+        return
+    v = setup.case.simulation.speed_kmh
+    ident = build_identifiability(spec, setup.layout_full.zeros(), [f"force@{v:g}"],
+                                  spans=parse_range(args.spans))  # fmt: skip
+    par = ident.parameters
+    ev = MPIEvaluator(comm, ident.factory)
+    theta = ident.theta.copy()
+    t0 = time.perf_counter()
+    warm = ev.map([EvalRequest(theta)] * comm.size)  # every rank: numba, basis rows
+    t_warm = time.perf_counter() - t0
+    t_full = float(np.median([r.wall_time for r in warm]))
+    (r0,) = ev.map([EvalRequest(theta)])
+    obs = ObservationSet(_records(ident, r0, {"force": 2.0, "contact_height": 1e-3},
+                                  ("offset", "shift", "stretch")))  # fmt: skip
+    m_all = len(par)
+    free = np.arange(m_all)
+    if args.max_columns and args.max_columns < m_all:
+        free = np.unique(np.linspace(0, m_all - 1, args.max_columns).round().astype(int))
+    cfg = GNConfig.from_dict(FE_JACOBIAN)
+    timed = _TimedEvaluator(ev)
+    t0 = time.perf_counter()
+    J, _ = jacobian_at(GNProblem(par, obs), timed, theta, None, cfg, free=free)
+    t_jac = time.perf_counter() - t0
+    (n_full, t_full_run), (n_cols, t_batch) = timed.batches
+    reqs, res = timed.results[1]
+    col_cost = [r.wall_time for r in res]
+    restart_x = [q.restart_x for q in reqs]
+    t0 = time.perf_counter()
+    prior = np.concatenate([par.prior_std[free], [20.0, 1.0, 0.005]])
+    laplace_covariance(J, prior)  # the linear algebra of one LM step (an SVD of [J; prior])
+    t_la = time.perf_counter() - t0
+    ev.close()
+    # the serial costs, from all parameters' restart positions (span of each parameter)
+    span = par.span
+    pos_of = {}
+    for i in range(m_all):
+        x_at = par.x[par.span == span[i]].min()
+        pos_of[i] = float(x_at - cfg.restart_margin)
+    print("RESULT " + json.dumps({
+        "ranks": comm.size, "columns": int(n_cols), "m_all": int(m_all),
+        "t_batch": t_batch, "t_jacobian_at": t_jac, "t_full_run": t_full_run, "t_full": t_full,
+        "t_warm": t_warm, "t_la": t_la, "t_rank0_other": t_jac - t_full_run - t_batch,
+        "col_cost": col_cost, "col_restart_x": restart_x, "col_index": free.tolist(),
+        "all_restart_x": [pos_of[i] for i in range(m_all)],
+        "x_start": float(setup.case.mast_x[setup.case.simulation.contact_start_mast - 1]),
+        "per_rank": list(ev.rank_simulations),
+    }), flush=True)  # fmt: skip
+
+
+def projected(costs, restart_x, x_start, t_inc, n, t_serial):
+    """Iteration time on ``n`` ranks: max over ranks of (its columns' costs + one incumbent run
+    per restart position among them), plus the serial part; round-robin ownership."""
+    per = [0.0] * n
+    positions = [set() for _ in range(n)]
+    for j, (c, x) in enumerate(zip(costs, restart_x, strict=True)):
+        r = j % n
+        per[r] += c
+        if x is not None and x > x_start + 1.0:
+            positions[r].add(x)
+    batch = max(p + t_inc * len(s) for p, s in zip(per, positions, strict=True))
+    return batch + t_serial, batch
+
+
+def ask_cost(k_values) -> dict:
+    """s of scikit-optimize ``ask(n_points=k)`` on a GP with 8 points (as benchmarks/scaling.py)."""
+    import numpy as np
+
+    from inverse.bo import BOConfig, _make_optimizer
+
+    rng = np.random.default_rng(0)
+    bounds = np.array([[-0.025, 0.025], [-0.025, 0.025]])
+    out = {}
+    for k in k_values:
+        opt = _make_optimizer(bounds, BOConfig(n_initial_points=4, gp_restarts=2), seed=0)
+        for _ in range(8):
+            p = rng.uniform(bounds[:, 0], bounds[:, 1])
+            opt.tell(list(map(float, p)), float(np.sum(p**2)))
+        t0 = time.perf_counter()
+        opt.ask(n_points=k)
+        out[k] = time.perf_counter() - t0
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--case", default="ca220-small")
+    p.add_argument("--spans", default="3:4", help="FIRST:LAST spans whose parameters are columns")
+    p.add_argument("--n-modes", type=int, default=None)
+    p.add_argument("--f-max", type=float, default=None, help="Hz (default 20 without --n-modes)")
+    p.add_argument("--cache-dir", default=None)
+    p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--max-columns", type=int, default=None, help="measure K columns, project m")
+    p.add_argument("--project", type=int, nargs="+", default=[16, 64])
+    p.add_argument("--ask", type=int, nargs="+", default=[16], help="BO ask(n_points=k)")
+    p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.f_max is None and args.n_modes is None:
+        args.f_max = 20.0
+    if args.child:
+        child(args)
+        return 0
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    rows = []
+    for r in args.ranks:
+        cmd = ["mpirun", "-n", str(r), "--oversubscribe", sys.executable, __file__, "--child"]
+        cmd += ["--case", args.case, "--spans", args.spans]
+        cmd += ["--n-modes", str(args.n_modes)] if args.n_modes else ["--f-max", str(args.f_max)]
+        if args.cache_dir:
+            cmd += ["--cache-dir", args.cache_dir]
+        if args.max_columns:
+            cmd += ["--max-columns", str(args.max_columns)]
+        out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+        line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]
+        if out.returncode or not line:
+            print(out.stdout + out.stderr)
+            return 1
+        rows.append(json.JSONDecoder().raw_decode(line[0][7:])[0])
+    one = next((x for x in rows if x["ranks"] == 1), None)
+    x = rows[-1]
+    print(f"case {args.case}, spans {args.spans}, {x['m_all']} parameters "
+          f"({x['columns']} columns measured); one Jacobian batch at the design")  # fmt: skip
+    print("ranks  batch(s)  speed-up  efficiency  column mean(s)  full run(s)  rank-0 other(s)"
+          "  evaluations per rank")  # fmt: skip
+    for x in rows:
+        su = one["t_batch"] / x["t_batch"] if one else float("nan")
+        mean = sum(x["col_cost"]) / len(x["col_cost"])
+        print(f"{x['ranks']:5d}  {x['t_batch']:8.2f}  {su:8.2f}  {su / x['ranks']:10.2f}  "
+              f"{mean:14.3f}  {x['t_full_run']:11.3f}  {x['t_rank0_other'] + x['t_la']:15.3f}"
+              f"  {x['per_rank']}")  # fmt: skip
+    # projection from the 1-rank row's costs: per restart position, the median column cost and
+    # the incumbent run (the first column there on a rank also runs the incumbent: max - median)
+    base = one or rows[0]
+    by_x: dict = {}
+    for c, rx in zip(base["col_cost"], base["col_restart_x"], strict=True):
+        by_x.setdefault(rx, []).append(c)
+    med = {rx: statistics.median(v) for rx, v in by_x.items()}
+    incs = [max(v) - med[rx] for rx, v in by_x.items()
+            if len(v) > 1 and rx is not None and rx > base["x_start"] + 1.0]  # fmt: skip
+    t_inc = statistics.mean(incs) if incs else 0.0
+    mean_all = statistics.mean(med.values())
+    costs = [med.get(rx, mean_all) for rx in base["all_restart_x"]]
+    t_serial = base["t_full_run"] + base["t_la"] + max(base["t_rank0_other"], 0.0)
+    t1, _ = projected(costs, base["all_restart_x"], base["x_start"], t_inc, 1, t_serial)
+    print(
+        f"projection for all {base['m_all']} columns (median column cost per restart position, "
+        f"incumbent run {t_inc:.2f} s per rank and restart position, serial part "
+        f"{t_serial:.2f} s per iteration: the trial step's full run + linear algebra + rest):"
+    )
+    print("ranks  iteration(s)  batch(s)  efficiency (iteration)  columns per rank")
+    for n in sorted({1, *args.ranks, *args.project}):
+        t, b = projected(costs, base["all_restart_x"], base["x_start"], t_inc, n, t_serial)
+        print(f"{n:5d}  {t:12.2f}  {b:8.2f}  {t1 / (n * t):22.2f}  "
+              f"{math.ceil(base['m_all'] / n):16d}")  # fmt: skip
+    asks = ask_cost(args.ask)
+    per_point = statistics.mean(v / k for k, v in asks.items())
+    measured = ", ".join(f"k={k}: {v:.2f} s" for k, v in asks.items())
+    print("BO beside it: scikit-optimize ask(n_points=k) on a GP of 8 points (serial, rank 0; "
+          f"one GP refit per point): {measured}; {per_point:.3f} s per point, so "
+          f"ask(n_points=64) ~ {64 * per_point:.1f} s")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

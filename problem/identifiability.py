@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import functools
 import re
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -196,7 +197,7 @@ class IdentifiabilityResult:
         c = self.counts
         lines.append(
             f"  Jacobian batch: {c['simulations']} simulations ({c['restarted_runs']} restarted), "
-            f"{c['static_solves']} static-only solves"
+            f"{c['static_solves']} static-only solves, {c['jacobian_wall_s']:.1f} s"
         )
         return "\n".join(lines)
 
@@ -353,7 +354,9 @@ def run_identifiability(
         observations.append(SurveyObservation(sv))
     obs = ObservationSet(observations)
     counter = _Counting(evaluator)
+    t0 = time.perf_counter()
     J, _ = jacobian_at(GNProblem(par, obs), counter, ident.theta, None, cfg)
+    wall = time.perf_counter() - t0
     if obs.dynamic:
         n_sim += counter.n_requests
         n_restart += counter.n_restarted
@@ -421,7 +424,8 @@ def run_identifiability(
         tuple(par.names), kinds, par.x.copy(), par.prior_std.copy(),
         tuple(s.label for s in ident.sets), np.array(post_std), np.array(ident_idx),
         worth_points, np.asarray(worth_value), red, tv, base_label,
-        {"simulations": n_sim, "restarted_runs": n_restart, "static_solves": n_static},
+        {"simulations": n_sim, "restarted_runs": n_restart, "static_solves": n_static,
+         "jacobian_wall_s": wall},
         ident.geometry, setup.case.name, noise,
     )  # fmt: skip
 
@@ -504,5 +508,6 @@ def identifiability_dataset(res: IdentifiabilityResult):
         contact_height_std_m=res.noise["contact_height"],
         n_simulations=res.counts["simulations"], n_restarted_runs=res.counts["restarted_runs"],
         n_static_solves=res.counts["static_solves"],
+        jacobian_wall_s=res.counts["jacobian_wall_s"],
     )  # fmt: skip
     return ds

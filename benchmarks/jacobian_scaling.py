@@ -5,6 +5,7 @@ rank-0 serial part, and a projection to 16 and 64 ranks from the measured costs;
     python benchmarks/jacobian_scaling.py                     # ca220-small, spans 3:4, 20 Hz
     python benchmarks/jacobian_scaling.py --case ca220 --n-modes 12000 --spans 8:18 \\
         --max-columns 8 --ranks 2                             # full-case costs, projected
+    python benchmarks/jacobian_scaling.py --from-ident ident.nc   # project a measured batch
 
 The driver starts ``mpirun -n R python benchmarks/jacobian_scaling.py --child ...`` for each R.
 A child builds the FE forward of the case (``problem.identifiability``: the force at the case
@@ -138,6 +139,51 @@ def projected(costs, restart_x, x_start, t_inc, n, t_serial):
     return batch + t_serial, batch
 
 
+def project_costs(base: dict, ranks) -> None:
+    """Print the projection from measured costs: per restart position the median column cost,
+    the incumbent run (the first column there on a rank also runs it: max - median), and the
+    serial part per iteration (the trial step's full run, linear algebra, the rest)."""
+    by_x: dict = {}
+    for c, rx in zip(base["col_cost"], base["col_restart_x"], strict=True):
+        by_x.setdefault(rx, []).append(c)
+    med = {rx: statistics.median(v) for rx, v in by_x.items()}
+    incs = [max(v) - med[rx] for rx, v in by_x.items()
+            if len(v) > 1 and rx is not None and rx > base["x_start"] + 1.0]  # fmt: skip
+    t_inc = statistics.mean(incs) if incs else 0.0
+    mean_all = statistics.mean(med.values())
+    costs = [med.get(rx, mean_all) for rx in base["all_restart_x"]]
+    t_serial = base["t_full_run"] + base["t_la"] + max(base["t_rank0_other"], 0.0)
+    t1, _ = projected(costs, base["all_restart_x"], base["x_start"], t_inc, 1, t_serial)
+    print(
+        f"projection for all {base['m_all']} columns (median column cost per restart position, "
+        f"incumbent run {t_inc:.2f} s per rank and restart position, serial part "
+        f"{t_serial:.2f} s per iteration: the trial step's full run + linear algebra + rest):"
+    )
+    print("ranks  iteration(s)  batch(s)  efficiency (iteration)  columns per rank")
+    for n in ranks:
+        t, b = projected(costs, base["all_restart_x"], base["x_start"], t_inc, n, t_serial)
+        print(f"{n:5d}  {t:12.2f}  {b:8.2f}  {t1 / (n * t):22.2f}  "
+              f"{math.ceil(base['m_all'] / n):16d}")  # fmt: skip
+
+
+def costs_of_ident(path: str) -> dict:
+    """The measured costs of a ``catenary identifiability`` run (its ident.nc): each column's
+    wall time and restart position; a full run's wall time: the median of the full-run columns
+    (the run's first full run also loaded the basis and the compiled kernel)."""
+    import numpy as np
+    import xarray as xr
+
+    with xr.open_dataset(path) as ds:
+        wall = [float(v) for v in ds.column_wall_time.values]
+        rx = [None if np.isnan(v) else float(v) for v in ds.column_restart_x.values]
+        x0 = float(ds.attrs.get("contact_start_x_m", -math.inf))
+        full = [w for w, x in zip(wall, rx, strict=True) if x is None or x <= x0 + 1.0]
+        t_full = float(np.median(full)) if full else float(ds.attrs.get("full_run_wall_s"))
+    return {"col_cost": wall, "col_restart_x": rx, "all_restart_x": rx, "m_all": len(wall),
+            "x_start": x0, "t_full_run": t_full, "t_la": 0.0,
+            "t_rank0_other": 0.0}  # fmt: skip
+
+
 def ask_cost(k_values) -> dict:
     """s of scikit-optimize ``ask(n_points=k)`` on a GP with 8 points (as benchmarks/scaling.py)."""
     import numpy as np
@@ -169,8 +215,17 @@ def main(argv=None) -> int:
     p.add_argument("--max-columns", type=int, default=None, help="measure K columns, project m")
     p.add_argument("--project", type=int, nargs="+", default=[16, 64])
     p.add_argument("--ask", type=int, nargs="+", default=[16], help="BO ask(n_points=k)")
+    p.add_argument(
+        "--from-ident",
+        default=None,
+        help="project from the Jacobian batch of a `catenary identifiability` ident.nc",
+    )
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.from_ident:
+        print(f"measured batch of {args.from_ident} (column wall times as each rank saw them)")
+        project_costs(costs_of_ident(args.from_ident), sorted({1, 2, *args.project}))
+        return 0
     if args.f_max is None and args.n_modes is None:
         args.f_max = 20.0
     if args.child:
@@ -204,30 +259,17 @@ def main(argv=None) -> int:
         print(f"{x['ranks']:5d}  {x['t_batch']:8.2f}  {su:8.2f}  {su / x['ranks']:10.2f}  "
               f"{mean:14.3f}  {x['t_full_run']:11.3f}  {x['t_rank0_other'] + x['t_la']:15.3f}"
               f"  {x['per_rank']}")  # fmt: skip
-    # projection from the 1-rank row's costs: per restart position, the median column cost and
-    # the incumbent run (the first column there on a rank also runs the incumbent: max - median)
-    base = one or rows[0]
-    by_x: dict = {}
-    for c, rx in zip(base["col_cost"], base["col_restart_x"], strict=True):
-        by_x.setdefault(rx, []).append(c)
-    med = {rx: statistics.median(v) for rx, v in by_x.items()}
-    incs = [max(v) - med[rx] for rx, v in by_x.items()
-            if len(v) > 1 and rx is not None and rx > base["x_start"] + 1.0]  # fmt: skip
-    t_inc = statistics.mean(incs) if incs else 0.0
-    mean_all = statistics.mean(med.values())
-    costs = [med.get(rx, mean_all) for rx in base["all_restart_x"]]
-    t_serial = base["t_full_run"] + base["t_la"] + max(base["t_rank0_other"], 0.0)
-    t1, _ = projected(costs, base["all_restart_x"], base["x_start"], t_inc, 1, t_serial)
-    print(
-        f"projection for all {base['m_all']} columns (median column cost per restart position, "
-        f"incumbent run {t_inc:.2f} s per rank and restart position, serial part "
-        f"{t_serial:.2f} s per iteration: the trial step's full run + linear algebra + rest):"
-    )
-    print("ranks  iteration(s)  batch(s)  efficiency (iteration)  columns per rank")
-    for n in sorted({1, *args.ranks, *args.project}):
-        t, b = projected(costs, base["all_restart_x"], base["x_start"], t_inc, n, t_serial)
-        print(f"{n:5d}  {t:12.2f}  {b:8.2f}  {t1 / (n * t):22.2f}  "
-              f"{math.ceil(base['m_all'] / n):16d}")  # fmt: skip
+    print("where the time went (busy = the summed wall time of a rank's columns, owner j % ranks):")
+    print("ranks  busy per rank(s)  balance (mean/max busy)  MPI overhead (batch - max busy, s)"
+          "  column slowdown vs 1 rank (contention)")  # fmt: skip
+    for x in rows:
+        n = x["ranks"]
+        busy = [sum(c for j, c in enumerate(x["col_cost"]) if j % n == r) for r in range(n)]
+        slow = (sum(x["col_cost"]) / sum(one["col_cost"])) if one else float("nan")
+        print(f"{n:5d}  {' '.join(f'{b:.2f}' for b in busy):>16}  "
+              f"{statistics.mean(busy) / max(busy):23.2f}  {x['t_batch'] - max(busy):34.3f}"
+              f"  {slow:38.2f}")  # fmt: skip
+    project_costs(one or rows[0], sorted({1, *args.ranks, *args.project}))
     asks = ask_cost(args.ask)
     per_point = statistics.mean(v / k for k, v in asks.items())
     measured = ", ".join(f"k={k}: {v:.2f} s" for k, v in asks.items())

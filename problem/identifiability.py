@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fem.signal import lowpass
+from fem.time_grid import time_grid
 from inverse.data_worth import greedy_data_worth
 from inverse.errors import UserError
 from inverse.evaluator import EvalRequest
@@ -145,7 +146,8 @@ class IdentifiabilityResult:
     worth_points : the ranked candidate points ``(x, wire, quantity)``; worth_value : m, their
     value at the geometry; worth_reduction : m^2 summed dropper variance each pick removes;
     worth_target_variance : (n_picks + 1,) m^2; worth_base : the label of the base set.
-    counts : simulations and static solves of the Jacobian batch.
+    counts : simulations and static solves of the Jacobian batch, its wall time (s), and each
+        column's wall time (s) and restart position (m, NaN = full run).
     """
 
     names: tuple[str, ...]
@@ -341,9 +343,11 @@ def run_identifiability(
     cfg = GNConfig.from_dict({**FE_JACOBIAN, **(gn_config or {})})
     observations = []
     n_sim = n_restart = n_static = 0
+    full_wall = float("nan")
     if ident.speeds:
         (r0,) = evaluator.map([EvalRequest(ident.theta.copy())])
         n_sim += 1
+        full_wall = float(r0.wall_time)
         observations += _records(ident, r0, noise, nuisances)
     if ident.points:
         pts = ident.points
@@ -425,7 +429,10 @@ def run_identifiability(
         tuple(s.label for s in ident.sets), np.array(post_std), np.array(ident_idx),
         worth_points, np.asarray(worth_value), red, tv, base_label,
         {"simulations": n_sim, "restarted_runs": n_restart, "static_solves": n_static,
-         "jacobian_wall_s": wall},
+         "jacobian_wall_s": wall, "full_run_wall_s": full_wall,
+         "contact_start_x_m": float(time_grid(setup.case).x_start),
+         "column_wall_s": np.array(counter.column_wall),
+         "column_restart_x": np.array(counter.column_restart_x)},
         ident.geometry, setup.case.name, noise,
     )  # fmt: skip
 
@@ -444,6 +451,8 @@ class _Counting:
         self.n_requests = 0
         self.n_restarted = 0
         self.batch_sizes: list[int] = []
+        self.column_wall: list[float] = []  # s, each request of the largest batch
+        self.column_restart_x: list[float] = []  # m (NaN: a full run)
 
     def map(self, requests):
         requests = list(requests)
@@ -451,6 +460,10 @@ class _Counting:
         out = self.evaluator.map(requests)
         self.n_requests += len(requests)
         self.n_restarted += sum(int(r.info.get("restarted", 0)) for r in out)
+        if len(requests) >= max(self.batch_sizes):
+            self.column_wall = [float(r.wall_time) for r in out]
+            self.column_restart_x = [np.nan if q.restart_x is None else float(q.restart_x)
+                                     for q in requests]  # fmt: skip
         return out
 
 
@@ -501,6 +514,16 @@ def identifiability_dataset(res: IdentifiabilityResult):
             {"units": "m2", "long_name": "summed dropper variance before each pick, and after"},
         )  # fmt: skip
         ds.attrs["worth_base"] = res.worth_base
+    ds["column_wall_time"] = (
+        "column",
+        res.counts["column_wall_s"],
+        {"units": "s", "long_name": "wall time of each Jacobian column"},
+    )
+    ds["column_restart_x"] = (
+        "column",
+        res.counts["column_restart_x"],
+        {"units": "m", "long_name": "restart position (NaN: full run)"},
+    )
     ds.attrs.update(
         Conventions="CF-1.8", catenary_kind="identifiability", case=res.case,
         geometry=res.geometry, software_version=software_version(),
@@ -509,5 +532,7 @@ def identifiability_dataset(res: IdentifiabilityResult):
         n_simulations=res.counts["simulations"], n_restarted_runs=res.counts["restarted_runs"],
         n_static_solves=res.counts["static_solves"],
         jacobian_wall_s=res.counts["jacobian_wall_s"],
+        full_run_wall_s=res.counts["full_run_wall_s"],
+        contact_start_x_m=res.counts["contact_start_x_m"],
     )  # fmt: skip
     return ds

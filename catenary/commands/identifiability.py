@@ -123,6 +123,9 @@ def run(args) -> int:
     sets = args.observables or [s.format(v=f"{case_kmh:g}") for s in DEFAULT_SETS]
     for s in sets:  # bad input fails before the basis is computed
         parse_observation_set(s, case_kmh)
+    if args.worth_base is not None and args.worth_base not in sets:
+        raise UserError(f"--worth-base: {args.worth_base!r} is not one of the --observables "
+                        f"sets ({', '.join(sets)})")  # fmt: skip
     setup = build_setup(spec, comm)  # collective: the basis, into the cache
     ident = None
     if comm.rank == 0:

@@ -125,13 +125,16 @@ def child(args) -> None:
     }), flush=True)  # fmt: skip
 
 
-def projected(costs, restart_x, x_start, t_inc, n, t_serial):
+def projected(costs, restart_x, x_start, t_inc, n, t_serial, blocked=False):
     """Iteration time on ``n`` ranks: max over ranks of (its columns' costs + one incumbent run
-    per restart position among them), plus the serial part; round-robin ownership."""
+    per restart position among them), plus the serial part; round-robin ownership (as
+    ``MPIEvaluator``), or ``blocked``: rank r takes the r-th contiguous run of columns (the
+    columns are in track order, so a rank meets fewer restart positions)."""
     per = [0.0] * n
     positions = [set() for _ in range(n)]
+    m = len(costs)
     for j, (c, x) in enumerate(zip(costs, restart_x, strict=True)):
-        r = j % n
+        r = (j * n) // m if blocked else j % n
         per[r] += c
         if x is not None and x > x_start + 1.0:
             positions[r].add(x)
@@ -159,11 +162,15 @@ def project_costs(base: dict, ranks) -> None:
         f"incumbent run {t_inc:.2f} s per rank and restart position, serial part "
         f"{t_serial:.2f} s per iteration: the trial step's full run + linear algebra + rest):"
     )
-    print("ranks  iteration(s)  batch(s)  efficiency (iteration)  columns per rank")
+    print("ranks  iteration(s)  batch(s)  efficiency (iteration)  columns per rank"
+          "  | blocked ownership: iteration(s)  efficiency")  # fmt: skip
     for n in ranks:
         t, b = projected(costs, base["all_restart_x"], base["x_start"], t_inc, n, t_serial)
-        print(f"{n:5d}  {t:12.2f}  {b:8.2f}  {t1 / (n * t):22.2f}  "
-              f"{math.ceil(base['m_all'] / n):16d}")  # fmt: skip
+        tb, _ = projected(costs, base["all_restart_x"], base["x_start"], t_inc, n, t_serial,
+                          blocked=True)  # fmt: skip
+        cols = math.ceil(base["m_all"] / n)
+        print(f"{n:5d}  {t:12.2f}  {b:8.2f}  {t1 / (n * t):22.2f}  {cols:16d}  | "
+              f"{tb:31.2f}  {t1 / (n * tb):10.2f}")  # fmt: skip
 
 
 def costs_of_ident(path: str) -> dict:

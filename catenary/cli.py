@@ -1,4 +1,4 @@
-"""``catenary`` command line: static, modes, simulate, synth, identify, demo, plot.
+"""``catenary`` command line: static, modes, simulate, synth, identify, identifiability, demo, plot.
 
 Unknown options that start with ``-`` are handed to PETSc (e.g. ``-static_ksp_type gmres``).
 Errors in user input are printed on one line (no traceback) with exit status 2.
@@ -16,7 +16,9 @@ from inverse.errors import UserError as IdentificationInputError
 
 # command name -> module catenary.commands.<name>; imported only when needed (a command's
 # imports are its own: ``simulate`` does not load the identification or Prefect)
-COMMANDS = ("static", "modes", "simulate", "synth", "identify", "line", "demo", "plot")
+COMMANDS = (
+    "static", "modes", "simulate", "synth", "identify", "identifiability", "line", "demo", "plot"
+)  # fmt: skip
 USER_ERRORS = (ModelInputError, IdentificationInputError)
 
 

@@ -25,20 +25,25 @@ from inverse.gn_parameters import GNParameters
 from inverse.io import write_dataset_atomic
 from inverse.mpi_evaluator import ForwardFactory
 from inverse.record_observation import RecordObservation
-from inverse.reference import load_reference
+from inverse.reference import load_reference, read_record
 from inverse.residuals import ObservationSet
 from inverse.store import run_key
 from inverse.survey import SurveyObservation, read_survey
-from problem.forward import sample_grid
+from problem.forward import SPEED_TOLERANCE_KMH, force_key, height_key, sample_grid, speed_grid
 from problem.identification import identification_layout, true_theta_of
+from problem.runs import geometry_fingerprint
 from problem.setup import shared_setup
 from problem.spec import IdentificationSpec
 
 __all__ = [
+    "BatchLog",
     "GNSetup",
     "build_gn",
+    "check_records_agree",
+    "check_spans_covered",
     "gn_journal",
     "gn_run_config",
+    "record_geometry",
     "record_noise_std",
     "run_gn",
     "write_gn_result",
@@ -94,6 +99,68 @@ def _contact_height(path: str, grid: np.ndarray):
         return np.interp(grid, x, da.values), float(da.attrs["std"])
 
 
+def record_geometry(path: str) -> str | None:
+    """The geometry fingerprint of a record: its ``geometry_fingerprint`` attribute, else that of
+    its ``true_parameters`` (a synthetic record), else None (a measured record)."""
+    if not str(path).endswith(".nc"):
+        return None
+    import xarray as xr
+
+    try:
+        with xr.open_dataset(path) as ds:
+            if "geometry_fingerprint" in ds.attrs:
+                return str(ds.attrs["geometry_fingerprint"])
+            if "true_parameters" in ds and "parameter" in ds:
+                names = [str(n) for n in ds["parameter"].values]
+                return geometry_fingerprint(
+                    str(ds.attrs.get("case", "")), names, ds["true_parameters"].values
+                )
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+def check_records_agree(records: list[tuple[str, float, str | None]]) -> None:
+    """Refuse records of different catenaries: ``(path, speed km/h, geometry fingerprint or
+    None)`` each; two fingerprints that differ (at the same speed or not) are an error, and so
+    are two records with the same file name (their nuisances would share a name)."""
+    seen: dict[str, str] = {}
+    for path, _, _ in records:
+        name = Path(path).name
+        if name in seen:
+            raise UserError(
+                f"--reference: {path} and {seen[name]} have the same file name (rename one: "
+                "the file name labels the record's nuisances and chi2)"
+            )
+        seen[name] = path
+    known = [(p, v, g) for p, v, g in records if g is not None]
+    for p, v, g in known[1:]:
+        p0, v0, g0 = known[0]
+        if g != g0:
+            same = "at the same speed" if abs(v - v0) <= SPEED_TOLERANCE_KMH else "at"
+            raise UserError(
+                f"--reference: {p} ({v:g} km/h) and {p0} ({v0:g} km/h) {same} record different "
+                f"geometries (geometry_fingerprint {g[:12]} vs {g0[:12]}): records fitted "
+                "together must be of one catenary"
+            )
+
+
+def check_spans_covered(source: str, data_x: np.ndarray, spans, mast_x) -> None:
+    """Refuse a record whose data points (x, m) do not cover the identified spans (to within
+    one data spacing at either end)."""
+    s0, s1 = spans
+    x0, x1 = float(mast_x[s0 - 1]), float(mast_x[s1])
+    data_x = np.asarray(data_x, dtype=float)
+    tol = float(np.median(np.diff(data_x))) if data_x.size > 1 else 0.0
+    data_range = (float(data_x[0]), float(data_x[-1]))
+    if data_range[0] > x0 + tol or data_range[1] < x1 - tol:
+        raise UserError(
+            f"{source}: sector: the record's data cover x {data_range[0]:.2f}..{data_range[1]:.2f}"
+            f" m, not the identified spans {s0}..{s1} (x {x0:.2f}..{x1:.2f} m): choose --spans "
+            "inside the record's sector"
+        )
+
+
 def build_gn(
     spec: IdentificationSpec | dict,
     *,
@@ -113,31 +180,48 @@ def build_gn(
     filt = functools.partial(lowpass, cutoff_hz=sim.filter_cutoff_hz)
     observations = []
     truth = None
+    case_kmh = float(sim.speed_kmh)
+    speeds: list[float] = []  # km/h the forward simulates (one per distinct record speed)
+    spans = spec.spans if spec.spans is not None else case.identified_spans
+    seen = []
     for rec in spec.records:
+        raw = read_record(rec.path, rec.speed_kmh)
+        v = case_kmh if raw.speed is None else 3.6 * raw.speed
+        if not 0.0 < v <= 500.0:
+            raise UserError(f"{rec.path}: speed: {v:g} km/h outside the allowed (0, 500] km/h")
+        v = next((u for u in speeds if abs(u - v) <= SPEED_TOLERANCE_KMH), v)
+        if v not in speeds:
+            speeds.append(v)
+        seen.append((rec.path, v, record_geometry(rec.path)))
+        key = force_key(v, case_kmh)
+        rec_grid = grid if key == "force" else speed_grid(setup, v)
         ref = load_reference(
-            rec.path, grid, sector, sim.speed_kmh, speed_kmh=rec.speed_kmh,
+            rec.path, rec_grid, sector, v, speed_kmh=rec.speed_kmh,
             x_at_t0=time_grid(case).x_start,
         )  # fmt: skip
-        ch, ch_std = _contact_height(rec.path, grid)
-        observations.append(
-            RecordObservation(
-                Path(rec.path).name,
-                grid,
-                ref.x,
-                ref.force,
-                sector,
-                ref.speed,
-                sim.time_step,
-                record_noise_std(rec.path, rec.std if rec.std is not None else force_std),
-                filt,
-                cutoff_hz=sim.filter_cutoff_hz,
-                contact_height=ch,
-                contact_height_std=ch_std,
-                estimate=estimate_nuisances,
-            )  # fmt: skip
-        )
+        ch, ch_std = _contact_height(rec.path, rec_grid)
+        obs = RecordObservation(
+            Path(rec.path).name,
+            rec_grid,
+            ref.x,
+            ref.force,
+            sector,
+            ref.speed,
+            sim.time_step,
+            record_noise_std(rec.path, rec.std if rec.std is not None else force_std),
+            filt,
+            cutoff_hz=sim.filter_cutoff_hz,
+            contact_height=ch,
+            contact_height_std=ch_std,
+            estimate=estimate_nuisances,
+            key=key,
+            height_key=height_key(v, case_kmh),
+        )  # fmt: skip
+        check_spans_covered(rec.path, obs.blocks[0].x, spans, case.mast_x)
+        observations.append(obs)
         if truth is None:
             truth = true_theta_of(rec.path, layout)
+    check_records_agree(seen)
     points = []
     x_range = (float(case.mast_x[0]), float(case.mast_x[-1]))
     for obs in spec.observations:
@@ -153,7 +237,12 @@ def build_gn(
         raise UserError("identify GN: give one survey file (merge several into one)")
     factory = ForwardFactory(
         "problem.forward:make_forward",
-        {"spec": spec.forward.to_dict(), "names": list(layout.names), "survey_points": points},
+        {
+            "spec": spec.forward.to_dict(),
+            "names": list(layout.names),
+            "survey_points": points,
+            "speeds_kmh": speeds if speeds and speeds != [case_kmh] else None,
+        },
     )
     problem = GNProblem(GNParameters.from_layout(layout), ObservationSet(observations))
     key = run_key(
@@ -161,6 +250,26 @@ def build_gn(
         nuisances=list(estimate_nuisances),
     )  # fmt: skip
     return GNSetup(spec, problem, layout, factory, truth, key)
+
+
+class BatchLog:
+    """An evaluator that passes batches on and logs their sizes (and, from an MPI evaluator,
+    the evaluations of each rank): how the work was shared, for ``identify.nc``."""
+
+    def __init__(self, evaluator):
+        self.evaluator = evaluator
+        self.batch_sizes: list[int] = []
+
+    def map(self, requests):
+        requests = list(requests)
+        self.batch_sizes.append(len(requests))
+        return self.evaluator.map(requests)
+
+    @property
+    def per_rank(self) -> list[int]:
+        """Evaluations done by each rank (one entry for a serial evaluator)."""
+        ranks = getattr(self.evaluator, "rank_simulations", None)
+        return list(ranks) if ranks is not None else [sum(self.batch_sizes)]
 
 
 def gn_run_config(config: dict | None) -> GNConfig:
@@ -174,8 +283,12 @@ def gn_journal(gn: GNSetup, cfg: GNConfig, out: str | Path) -> tuple[Path, str]:
     return out.with_name(f"{out.stem}.gn-journal"), run_key(base=gn.key, config=cfg.to_dict())
 
 
-def write_gn_result(gn: GNSetup, result, cfg: GNConfig, key: str, out: str | Path) -> None:
-    """Write the GN result file ``out`` (``catenary_kind = identify-gn``) atomically."""
+def write_gn_result(
+    gn: GNSetup, result, cfg: GNConfig, key: str, out: str | Path, log: BatchLog | None = None
+) -> None:
+    """Write the GN result file ``out`` (``catenary_kind = identify-gn``) atomically; with the
+    evaluator's ``log``, also how the evaluations went out: batch count, largest batch (a
+    Jacobian: all columns of an iteration in one batch) and the evaluations of each rank."""
     from inverse.identify import software_version
 
     ds = gn_dataset(result, gn.problem, truth=gn.truth)
@@ -184,6 +297,11 @@ def write_gn_result(gn: GNSetup, result, cfg: GNConfig, key: str, out: str | Pat
         case=gn.layout.case_name, software_version=software_version(), run_key=key,
         config=str(cfg.to_dict()), spec=gn.spec.to_json(),
     )  # fmt: skip
+    if log is not None:
+        ds.attrs.update(
+            n_batches=len(log.batch_sizes), largest_batch=max(log.batch_sizes, default=0),
+            evaluations_per_rank=np.array(log.per_rank, dtype=np.int64),
+        )  # fmt: skip
     write_dataset_atomic(ds, Path(out))
 
 
@@ -191,6 +309,7 @@ def run_gn(gn: GNSetup, evaluator, config: dict | None, out: str):
     """Run Gauss-Newton and write ``out``; returns the :class:`inverse.gauss_newton.GNResult`."""
     cfg = gn_run_config(config)
     journal_dir, key = gn_journal(gn, cfg, out)
-    result = identify_gn(gn.problem, evaluator, config=cfg, journal_dir=journal_dir, key=key)
-    write_gn_result(gn, result, cfg, key, out)
+    log = BatchLog(evaluator)
+    result = identify_gn(gn.problem, log, config=cfg, journal_dir=journal_dir, key=key)
+    write_gn_result(gn, result, cfg, key, out, log)
     return result

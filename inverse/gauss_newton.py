@@ -20,9 +20,10 @@ all the data (the global error). Per iteration:
 - a projected Levenberg-Marquardt step (Marquardt scaling, Nielsen's damping update) on the
   free variables not held at a bound; its trial point is evaluated by a FULL run (no restart)
   and accepted if it lowers Phi;
-- when the descent stalls, the twin-wire swap trial: each free pair ``(i, j)`` exchanged, all
-  in one batch of full runs; the best (or the union of the improving swaps, if better) is kept
-  if Phi drops, and the descent continues.
+- when the descent stalls, the twin-wire swap trial: each run of up to ``swap_block_length``
+  consecutive free pairs exchanged, all in one batch of full runs; the best (or the union of
+  the improving, non-overlapping swaps, if better) is kept if Phi drops, and the descent
+  continues.
 
 :func:`identify_gn` runs the windows in order (each starting from the previous estimate), then
 one Jacobian over all parameters at the solution for the joint Laplace posterior.
@@ -38,7 +39,9 @@ import numpy as np
 
 from inverse.errors import UserError
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
+from inverse.gn_continuation import low_passed_observations
 from inverse.gn_parameters import GNParameters, windows_of
+from inverse.gn_ties import TiedEvaluator, pair_tie
 from inverse.posterior import (
     BlockFit,
     WeakDirections,
@@ -84,10 +87,20 @@ class GNConfig:
         down to it, direction kept); None = no cap (damping alone controls the step).
     swap_trials : try exchanging twin-wire pairs when the descent stalls.
     max_swap_rounds : swap rounds per window. swap_min_difference : m, pairs closer are skipped.
+    swap_block_length : longest run of consecutive pairs exchanged together in a swap trial
+        (1 = one pair at a time).
     window_size : spans per window, None = all spans in one window; window_overlap : spans.
     static_first : with static data (surveys) and dynamic data (records), first fit the static
         data alone (static solves only, cheap, nearly linear), window by window, and start the
         fit of all data from there: a survey brings the start into the force's basin.
+    pair_means_first : with dynamic data and twin-wire pairs, fit all data with each pair tied
+        to its mean first (the half-differences kept from the previous stage; a linear
+        reparametrisation, :mod:`inverse.gn_ties`), window by window, then free every
+        parameter: the force sees pair means far better than pair differences.
+    cutoffs : Hz, frequency continuation: before the full-band fit, fit all data with the force
+        records low-passed at each of these cutoffs in turn (increasing, each below the
+        records' filter; :mod:`inverse.gn_continuation`); () = none. With pair_means_first,
+        these stages fit pair means too.
     n_weak_directions : weakest directions reported.
     """
 
@@ -105,9 +118,12 @@ class GNConfig:
     swap_trials: bool = True
     max_swap_rounds: int = 3
     swap_min_difference: float = 1e-4
+    swap_block_length: int = 8
     window_size: int | None = None
     window_overlap: int = 0
     static_first: bool = True
+    pair_means_first: bool = False
+    cutoffs: tuple[float, ...] = ()
     n_weak_directions: int = 5
 
     def __post_init__(self):
@@ -119,6 +135,11 @@ class GNConfig:
         need(self.restart_margin is None or self.restart_margin >= 0, "restart_margin", ">= 0 m")
         need(self.restart_per in ("parameter", "span"), "restart_per", "'parameter' or 'span'")
         need(self.column_length is None or self.column_length > 0, "column_length", "> 0 m")
+        need(
+            isinstance(self.swap_block_length, int) and self.swap_block_length >= 1,
+            "swap_block_length",
+            "an integer >= 1",
+        )
         for key in ("max_iterations", "max_rejections", "max_swap_rounds", "n_weak_directions"):
             v = getattr(self, key)
             need(isinstance(v, int) and v >= 0, key, "an integer >= 0")
@@ -129,6 +150,11 @@ class GNConfig:
         need(self.lambda0 >= 0, "lambda0", ">= 0")
         need(self.max_step is None or self.max_step > 0, "max_step", "> 0 (prior std) or null")
         need(self.swap_min_difference >= 0, "swap_min_difference", ">= 0 m")
+        need(
+            all(c > 0 for c in self.cutoffs) and list(self.cutoffs) == sorted(self.cutoffs),
+            "cutoffs",
+            "increasing cutoffs > 0 Hz",
+        )
         need(
             self.window_size is None
             or (isinstance(self.window_size, int) and self.window_size >= 1),
@@ -145,6 +171,8 @@ class GNConfig:
                 raise UserError(f"config: gn.{k}: unknown key (allowed: {sorted(allowed)})")
         if d.get("window_size") == "all":
             d["window_size"] = None
+        if "cutoffs" in d:
+            d["cutoffs"] = tuple(float(c) for c in d["cutoffs"])
         return cls(**d)
 
     def to_dict(self) -> dict:
@@ -190,7 +218,10 @@ class WindowResult:
     stop_reason: str
     counts: EvaluationCounts
     history: list[dict] = field(default_factory=list)
-    stage: str = "all"  # "static" (static data only, see GNConfig.static_first) or "all"
+    # "static" (static data only, see GNConfig.static_first), "pairs" (pair means only, see
+    # GNConfig.pair_means_first: theta is expanded to all parameters, the Jacobian and the
+    # covariance are over the pair means) or "all"
+    stage: str = "all"
 
     @property
     def accepted_fraction(self) -> float:
@@ -357,37 +388,55 @@ class _Window:
 
     # swap trial --------------------------------------------------------------------------
     def swap_trial(self, s: _State) -> tuple[_State | None, int]:
-        """Best state among the twin-wire swaps (None if none lowers Phi), trials made."""
+        """Best state among the twin-wire swaps (None if none lowers Phi), trials made.
+
+        Candidates: every run of up to ``swap_block_length`` consecutive free pairs (ordered
+        by x) exchanged together. The force sees mostly the lower wire of a pair, so which
+        wire is which can be wrong over a stretch of several positions; exchanging one pair of
+        such a stretch alone does not lower Phi, exchanging the stretch does.
+        """
         in_window = set(self.free.tolist())
-        pairs = [
-            (i, j)
-            for i, j in self.p.parameters.pairs
-            if i in in_window
-            and j in in_window
-            and abs(s.theta[i] - s.theta[j]) > self.cfg.swap_min_difference
+        par = self.p.parameters
+        pairs = sorted(
+            ((i, j) for i, j in par.pairs if i in in_window and j in in_window),
+            key=lambda p: par.x[p[0]],
+        )
+        differ = [abs(s.theta[i] - s.theta[j]) > self.cfg.swap_min_difference for i, j in pairs]
+        blocks = [
+            tuple(range(a, b))
+            for a in range(len(pairs))
+            for b in range(a + 1, min(len(pairs), a + self.cfg.swap_block_length) + 1)
+            if any(differ[a:b])
         ]
-        if not pairs:
+        if not blocks:
             return None, 0
-        thetas = []
-        for i, j in pairs:
+
+        def swapped(ks) -> np.ndarray:
             th = s.theta.copy()
-            th[i], th[j] = s.theta[j], s.theta[i]
-            thetas.append(th)
-        states = self.full_runs(thetas, [s.nuisance] * len(thetas))
-        better = [k for k, t in enumerate(states) if t.objective < s.objective]
-        n = len(states)
-        if not better:
-            return None, n
-        best = min((states[k] for k in better), key=lambda t: t.objective)
-        if len(better) > 1:
-            th = s.theta.copy()
-            for k in better:
+            for k in ks:
                 i, j = pairs[k]
                 th[i], th[j] = s.theta[j], s.theta[i]
-            (union,) = self.full_runs([th], [s.nuisance])
+            return th
+
+        states = self.full_runs([swapped(b) for b in blocks], [s.nuisance] * len(blocks))
+        n = len(states)
+        order = sorted(
+            (k for k, t in enumerate(states) if t.objective < s.objective),
+            key=lambda k: states[k].objective,
+        )
+        if not order:
+            return None, n
+        best = states[order[0]]
+        union, used = [], set()
+        for k in order:  # the improving blocks that do not overlap, best first
+            if used.isdisjoint(blocks[k]):
+                union.append(k)
+                used.update(blocks[k])
+        if len(union) > 1:
+            (u,) = self.full_runs([swapped(sorted(used))], [s.nuisance])
             n += 1
-            if union.objective < best.objective:
-                best = union
+            if u.objective < best.objective:
+                best = u
         return best, n
 
     # the loop ----------------------------------------------------------------------------
@@ -563,6 +612,18 @@ def jacobian_at(
     return win.jacobian(s), s.residual_w
 
 
+def _pair_mean_window(
+    problem: GNProblem, ev: ReplayingEvaluator, spans, theta, q, cfg: GNConfig
+) -> WindowResult:
+    """The window of ``spans`` with every twin pair tied to its mean (stage ``"pairs"``)."""
+    tie = pair_tie(problem.parameters, problem.parameters.clip(theta))
+    tied = GNProblem(tie.reduced, problem.observations)
+    w = solve_window(tied, TiedEvaluator(ev, tie), spans, tie.project(theta), q, cfg)
+    w.theta = tie.expand(w.theta)
+    w.stage = "pairs"
+    return w
+
+
 def _window_journal(journal_dir, key: str, label: str) -> Journal | None:
     if journal_dir is None:
         return None
@@ -604,6 +665,22 @@ def identify_gn(
             w.stage = "static"
             windows.append(w)
             theta = w.theta
+    stages = [(f"lowpass-{c:g}Hz", c) for c in (cfg.cutoffs if obs.dynamic else ())]
+    if cfg.pair_means_first and par.pairs and obs.dynamic:
+        stages.append(("pairs", None))
+    for label, cutoff in stages:
+        staged = problem
+        if cutoff is not None:
+            staged = GNProblem(par, low_passed_observations(obs, cutoff))
+        for k, spans in enumerate(plan):
+            ev.use_journal(_window_journal(journal_dir, key, f"{label}-w{k}"))
+            if cfg.pair_means_first and par.pairs:
+                w = _pair_mean_window(staged, ev, spans, theta, q, cfg)
+            else:
+                w = solve_window(staged, ev, spans, theta, q, cfg)
+            w.stage = label if cfg.pair_means_first is False or cutoff is None else f"{label}-pairs"
+            windows.append(w)
+            theta, q = w.theta, w.nuisance
     final_windows = []
     for k, spans in enumerate(plan):
         ev.use_journal(_window_journal(journal_dir, key, f"w{k}"))

@@ -44,6 +44,9 @@ class RecordObservation:
         required with it.
     estimate : nuisances estimated (subset of offset, shift, stretch); the others stay 0.
     key : observable holding the simulated force (``"force"`` = ``ForwardResult.force``).
+    band : optional further low-pass ``band(signal, dt)`` with cutoff ``cutoff_hz`` (below the
+        record's filter), applied to the record's and the simulated force alike (frequency
+        continuation, :meth:`low_passed`); data points then follow ``cutoff_hz``. None = none.
     """
 
     dynamic = True
@@ -65,7 +68,25 @@ class RecordObservation:
         contact_height_std: float | np.ndarray | None = None,
         estimate: tuple[str, ...] = ("offset", "shift", "stretch"),
         key: str = "force",
+        band: Filter | None = None,
     ):
+        self._args = dict(
+            name=name, model_x=model_x, x=x, force=force, sector=sector, speed=speed, dt=dt,
+            raw_std=raw_std, filt=filt, cutoff_hz=cutoff_hz, whiten=whiten,
+            contact_height=contact_height, contact_height_std=contact_height_std,
+            estimate=estimate, key=key,
+        )  # fmt: skip
+        self.band = band
+        self.dt = float(dt)
+        if band is not None:
+            force = band(np.asarray(force, dtype=float), dt)
+            if filt is not None:
+                first = filt
+                filt = lambda s, h: band(first(s, h), h)  # noqa: E731
+            else:
+                filt = band
+            if contact_height is not None:
+                raise UserError(f"{name}: a band-limited record has no contact-height block")
         self.name = name
         self.model_x = np.asarray(model_x, dtype=float)
         self.key = key
@@ -116,11 +137,19 @@ class RecordObservation:
         a.update({k: float(v) for k, v in zip(self.kinds, nuisance, strict=True)})
         return a
 
+    def low_passed(self, cutoff_hz: float, band: Filter) -> RecordObservation:
+        """This record seen through the further low-pass ``band`` (cutoff ``cutoff_hz``, Hz):
+        record and simulation filtered alike, data points and noise for that cutoff."""
+        return RecordObservation(**{**self._args, "cutoff_hz": float(cutoff_hz)}, band=band)
+
     def _signal(self, result: ForwardResult, key: str) -> np.ndarray:
         s = result.force if key == "force" else result.observables.get(key)
         if s is None:
             raise ValueError(f"{self.name}: the forward returned no observable {key!r}")
-        return np.asarray(s, dtype=float)
+        s = np.asarray(s, dtype=float)
+        if self.band is not None and key == self.key:
+            s = self.band(s, self.dt)
+        return s
 
     def predict(self, result: ForwardResult, nuisance: np.ndarray) -> np.ndarray:
         a = self._alignment(nuisance)

@@ -192,7 +192,8 @@ def test_interrupted_run_replays_its_journal(tmp_path):
     truth = np.random.default_rng(8).uniform(-0.02, 0.02, len(par))
     obs = _record(CausalToy(par, x), x, truth, np.random.default_rng(9), estimate=("offset",))
     prob = GNProblem(par, ObservationSet([obs]))
-    cfg = GNConfig(window_size=1)
+    # one pair per swap trial: the crash after 40 evaluations falls between batches
+    cfg = GNConfig(window_size=1, swap_block_length=1)
     fresh = identify_gn(prob, SerialEvaluator(CausalToy(par, x)), config=cfg)
     crashing = CausalToy(par, x, fail_after=40)
     with pytest.raises(RuntimeError, match="simulated crash"):

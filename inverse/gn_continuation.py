@@ -1,0 +1,43 @@
+"""Frequency continuation of Gauss-Newton: fit the force records low-passed first.
+
+Full-waveform inversion in seismology (Bunks et al., 1995) fits low frequencies first: long
+wavelengths depend more linearly on smooth model changes, so a fit at a low cutoff lands nearer
+the basin of the full-band fit. Here each stage sees every force record (and the simulation)
+through a further zero-phase low-pass at the stage's cutoff, with data points at that cutoff's
+Nyquist spacing and the noise covariance of the composed filter; static data are unchanged.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from inverse.errors import UserError
+from inverse.record_observation import RecordObservation
+from inverse.residuals import ObservationSet
+
+__all__ = ["butterworth_lowpass", "low_passed_observations"]
+
+
+def butterworth_lowpass(signal: np.ndarray, dt: float, cutoff_hz: float, order: int = 4):
+    """Zero-phase Butterworth low-pass (forward-backward) at ``cutoff_hz`` (Hz); dt in s."""
+    from scipy.signal import butter, sosfiltfilt
+
+    sos = butter(order, cutoff_hz, btype="low", fs=1.0 / dt, output="sos")
+    return sosfiltfilt(sos, np.asarray(signal, dtype=float))
+
+
+def low_passed_observations(obs: ObservationSet, cutoff_hz: float) -> ObservationSet:
+    """``obs`` with every force record seen through a further low-pass at ``cutoff_hz`` (Hz)."""
+    if not cutoff_hz > 0:
+        raise UserError(f"config: gn.cutoffs: must be > 0 Hz, got {cutoff_hz}")
+    band = functools.partial(butterworth_lowpass, cutoff_hz=float(cutoff_hz))
+    out = []
+    for o in obs.observations:
+        if isinstance(o, RecordObservation):
+            if o.blocks[1:]:  # the contact-height block is kept at full band
+                raise UserError(f"{o.name}: frequency continuation with a contact-height trace")
+            o = o.low_passed(cutoff_hz, band)
+        out.append(o)
+    return ObservationSet(out)

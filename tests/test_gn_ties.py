@@ -1,0 +1,71 @@
+"""The pair-mean reparametrisation of Gauss-Newton (``inverse.gn_ties``) and its stage."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from inverse.evaluator import EvalRequest, SerialEvaluator
+from inverse.gauss_newton import GNConfig, GNProblem, identify_gn
+from inverse.gn_ties import TiedEvaluator, pair_tie
+from inverse.record_observation import RecordObservation
+from inverse.residuals import ObservationSet
+from tests.support.gn_toys import DT, SPEED, LinearToy, dropper_parameters, model_grid
+
+TIGHT = GNConfig(xtol=1e-12, ftol=1e-15, chi2_tol=0.0, max_iterations=10, swap_trials=False)
+
+
+def test_pair_tie_keeps_half_differences_and_the_prior_of_a_mean():
+    par = dropper_parameters(n_spans=1, positions=3)
+    theta = np.array([0.010, 0.004, -0.020, 0.024, 0.0, 0.002])
+    tie = pair_tie(par, theta)
+    assert tie.T.shape == (6, 3)
+    np.testing.assert_allclose(tie.project(theta), [0.007, 0.002, 0.001])
+    np.testing.assert_allclose(tie.expand(tie.project(theta)), theta, atol=1e-15)
+    np.testing.assert_allclose(tie.base, [0.003, -0.003, -0.022, 0.022, -0.001, 0.001])
+    assert tie.reduced.names == ("L_d.s01.p1.mean", "L_d.s01.p2.mean", "L_d.s01.p3.mean")
+    np.testing.assert_allclose(tie.reduced.prior_std, 0.0125 / np.sqrt(2))
+    # each wire of a tied pair stays within +-25 mm: pair 2 (half-difference 22 mm) has 3 mm
+    np.testing.assert_allclose(tie.reduced.lower[1], -0.003)
+    np.testing.assert_allclose(tie.reduced.upper[1], 0.003)
+
+
+def test_tied_evaluator_expands_theta_and_incumbent():
+    par = dropper_parameters(n_spans=1, positions=2)
+    tie = pair_tie(par, np.array([0.002, 0.0, 0.0, -0.004]))
+    seen = []
+
+    def forward(req):
+        seen.append(req)
+        from inverse.evaluator import ForwardResult
+
+        return ForwardResult(np.zeros(1), 1e-9, {})
+
+    TiedEvaluator(SerialEvaluator(forward), tie).map(
+        [EvalRequest(np.array([0.01, 0.0]), 5.0, np.array([0.0, 0.001]))]
+    )
+    np.testing.assert_allclose(seen[0].theta, [0.011, 0.009, 0.002, -0.002])
+    np.testing.assert_allclose(seen[0].incumbent, [0.001, -0.001, 0.003, -0.001])
+    assert seen[0].restart_x == 5.0
+
+
+def test_pair_mean_stage_ends_at_the_same_linear_least_squares_solution():
+    par = dropper_parameters()
+    x = model_grid(160.0)
+    toy = LinearToy(par, x, seed=4)
+    rng = np.random.default_rng(8)
+    truth = rng.uniform(-0.02, 0.02, len(par))
+    obs = RecordObservation(
+        "ref", x, x, toy.base + toy.G @ truth + rng.normal(0, 2.0, x.size), (10.0, 150.0),
+        SPEED, DT, 2.0, estimate=(),
+    )  # fmt: skip
+    prob = GNProblem(par, ObservationSet([obs]))
+    plain = identify_gn(prob, SerialEvaluator(toy), config=TIGHT)
+    staged_cfg = GNConfig(**{**TIGHT.to_dict(), "pair_means_first": True})
+    staged = identify_gn(prob, SerialEvaluator(toy), config=staged_cfg)
+    assert [w.stage for w in staged.windows] == ["pairs", "all"]
+    np.testing.assert_allclose(staged.theta, plain.theta, atol=1e-9)
+    np.testing.assert_allclose(staged.std, plain.std, rtol=1e-9)
+    # the pair stage alone reached the least-squares pair means given the start's differences
+    pairs = staged.windows[0]
+    assert pairs.accepted_steps >= 1
+    assert np.all(pairs.theta[0::2] == pairs.theta[1::2])  # design differences (0) kept

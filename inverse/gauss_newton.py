@@ -89,6 +89,10 @@ class GNConfig:
     max_swap_rounds : swap rounds per window. swap_min_difference : m, pairs closer are skipped.
     swap_block_length : longest run of consecutive pairs exchanged together in a swap trial
         (1 = one pair at a time).
+    multistart_starts, multistart_iterations, multistart_chi2 : when no swap lowers Phi and
+        chi2 per data point is still above ``multistart_chi2`` (model or basin error), short
+        descents of ``multistart_iterations`` steps from the ``multistart_starts`` best swap
+        candidates; the best end point is kept if it lowers Phi (0 starts = off).
     window_size : spans per window, None = all spans in one window; window_overlap : spans.
     static_first : with static data (surveys) and dynamic data (records), first fit the static
         data alone (static solves only, cheap, nearly linear), window by window, and start the
@@ -119,6 +123,9 @@ class GNConfig:
     max_swap_rounds: int = 3
     swap_min_difference: float = 1e-4
     swap_block_length: int = 8
+    multistart_starts: int = 0
+    multistart_iterations: int = 4
+    multistart_chi2: float = 3.0
     window_size: int | None = None
     window_overlap: int = 0
     static_first: bool = True
@@ -140,7 +147,11 @@ class GNConfig:
             "swap_block_length",
             "an integer >= 1",
         )
-        for key in ("max_iterations", "max_rejections", "max_swap_rounds", "n_weak_directions"):
+        need(self.multistart_chi2 >= 0, "multistart_chi2", ">= 0")
+        for key in (
+            "max_iterations", "max_rejections", "max_swap_rounds", "n_weak_directions",
+            "multistart_starts", "multistart_iterations",
+        ):  # fmt: skip
             v = getattr(self, key)
             need(isinstance(v, int) and v >= 0, key, "an integer >= 0")
         need(self.max_rejections >= 1, "max_rejections", "an integer >= 1")
@@ -387,8 +398,9 @@ class _Window:
         return dz, predicted
 
     # swap trial --------------------------------------------------------------------------
-    def swap_trial(self, s: _State) -> tuple[_State | None, int]:
-        """Best state among the twin-wire swaps (None if none lowers Phi), trials made.
+    def swap_trial(self, s: _State) -> tuple[_State | None, int, list[_State]]:
+        """Best state among the twin-wire swaps (None if none lowers Phi), trials made, and
+        every candidate, lowest Phi first (the starts of :meth:`multistart`).
 
         Candidates: every run of up to ``swap_block_length`` consecutive free pairs (ordered
         by x) exchanged together. The force sees mostly the lower wire of a pair, so which
@@ -409,7 +421,7 @@ class _Window:
             if any(differ[a:b])
         ]
         if not blocks:
-            return None, 0
+            return None, 0, []
 
         def swapped(ks) -> np.ndarray:
             th = s.theta.copy()
@@ -420,12 +432,13 @@ class _Window:
 
         states = self.full_runs([swapped(b) for b in blocks], [s.nuisance] * len(blocks))
         n = len(states)
+        ranked = sorted(states, key=lambda t: t.objective)
         order = sorted(
             (k for k, t in enumerate(states) if t.objective < s.objective),
             key=lambda k: states[k].objective,
         )
         if not order:
-            return None, n
+            return None, n, ranked
         best = states[order[0]]
         union, used = [], set()
         for k in order:  # the improving blocks that do not overlap, best first
@@ -437,7 +450,31 @@ class _Window:
             n += 1
             if u.objective < best.objective:
                 best = u
-        return best, n
+        return best, n, ranked
+
+    def multistart(self, s: _State, starts: list[_State], stats: dict) -> _State | None:
+        """Short descents (``multistart_iterations`` steps, no swaps) from each of ``starts``;
+        the best end point if it lowers Phi below ``s``'s, else None."""
+        best = None
+        for t in starts:
+            stats["multistarts"] += 1
+            J = self.jacobian(t)
+            stats["iterations"] += 1
+            lam, grow = self.cfg.lambda0, 2.0
+            for _ in range(self.cfg.multistart_iterations):
+                u, lam, grow, stalled = self.trial(t, J, lam, grow, stats)
+                if stalled:
+                    break
+                t = u
+                J = self.jacobian(t)
+                stats["iterations"] += 1
+            if best is None or t.objective < best.objective:
+                best = t
+        return best if best is not None and best.objective < s.objective else None
+
+    def misfit(self, s: _State) -> float:
+        """chi2 per data point at ``s`` (about chi2/nu when the data outnumber the unknowns)."""
+        return s.chi2 / max(1, self.p.observations.n_data)
 
     # the loop ----------------------------------------------------------------------------
     def enough(self, s: _State) -> float:
@@ -482,6 +519,7 @@ class _Window:
             "rejected": 0,
             "swap_trials": 0,
             "swaps_accepted": 0,
+            "multistarts": 0,
             "history": [],
         }
         J = self.jacobian(s)
@@ -509,8 +547,10 @@ class _Window:
             ):
                 break
             swap_rounds += 1
-            swapped, n = self.swap_trial(s)
+            swapped, n, ranked = self.swap_trial(s)
             stats["swap_trials"] += n
+            if swapped is None and cfg.multistart_starts and self.misfit(s) > cfg.multistart_chi2:
+                swapped = self.multistart(s, ranked[: cfg.multistart_starts], stats)
             if swapped is None:
                 break
             stats["swaps_accepted"] += 1

@@ -34,9 +34,21 @@ from problem.identification import identification_layout, true_theta_of
 from problem.setup import shared_setup
 from problem.spec import IdentificationSpec
 
-__all__ = ["GNSetup", "build_gn", "record_noise_std", "run_gn"]
+__all__ = ["FE_GN_DEFAULTS", "GNSetup", "build_gn", "record_noise_std", "run_gn"]
 
 DEFAULT_FORCE_STD_N = 1.0  # N, raw noise std of a record that does not say
+
+# [gn] defaults of the finite-element forward (docs/gauss-newton.md, "On the FE model"), under
+# the user's [gn] table: full-run Jacobian columns (restarts 5-30 m before a dropper are 10-200 %
+# off there), frequency continuation 2 -> 5 -> 10 Hz before the 20 Hz fit, and short descents
+# from the best swap candidates while chi2 per data point stays above 3 (the right basin from
+# the design with a sparse survey).
+FE_GN_DEFAULTS = {
+    "restart_margin": None,
+    "cutoffs": [2.0, 5.0, 10.0],
+    "multistart_starts": 3,
+    "max_iterations": 15,
+}
 
 
 @dataclass
@@ -157,7 +169,7 @@ def build_gn(
 
 def run_gn(gn: GNSetup, evaluator, config: dict | None, out: str):
     """Run Gauss-Newton and write ``out``; returns the :class:`inverse.gauss_newton.GNResult`."""
-    cfg = GNConfig.from_dict((config or {}).get("gn", {}))
+    cfg = GNConfig.from_dict({**FE_GN_DEFAULTS, **(config or {}).get("gn", {})})
     out = Path(out)
     journal_dir = out.with_name(f"{out.stem}.gn-journal")
     key = run_key(base=gn.key, config=cfg.to_dict())

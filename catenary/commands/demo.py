@@ -19,7 +19,9 @@ from problem.runs import synthesise, synthetic_survey
 from problem.setup import build_setup
 from problem.spec import ForwardSpec, IdentificationSpec, Observation, default_cache_dir
 
-DEMO_CONFIG = {"gn": {"restart_per": "span", "restart_margin": 60.0, "max_iterations": 8}}
+# over problem.gn.FE_GN_DEFAULTS: a survey at every dropper brings the static stage into the
+# force's basin (0.3 mm), so the frequency continuation is not needed here
+DEMO_CONFIG = {"gn": {"max_iterations": 8, "cutoffs": []}}
 
 
 def add_parser(sub) -> None:
@@ -82,12 +84,23 @@ def _table(ident: Path, outcome) -> None:
         names = [str(n) for n in ds.parameter.values]
         est, std = 1e3 * ds.estimate.values, 1e3 * ds.posterior_std.values
         true, ident_ = 1e3 * ds.true_value.values, ds.identifiability.values
+        cov = 1e6 * ds.posterior_covariance.values[: len(names), : len(names)]
     print("\n  parameter          true (mm)  recovered +- 2 sigma (mm)  identifiability")
     for n, t, e, s, i in zip(names, true, est, std, ident_, strict=True):
         print(f"  {n:<18} {t:9.2f}  {e:9.2f} +- {2 * s:5.2f}            {i:.3f}")
     inside = np.mean(np.abs(est - true) <= 2 * std)
     print(f"  RMS error {np.sqrt(np.mean((est - true) ** 2)):.3f} mm; {inside:.0%} of the truths "
           "inside the 2-sigma bars")  # fmt: skip
+    # the errors of one draw are correlated (they gather in the weakest directions): the
+    # calibration check of one draw is e^T C^-1 e, chi-square with n degrees of freedom
+    from scipy.stats import chi2
+
+    e = est - true
+    m = float(e @ np.linalg.solve(cov, e))
+    print(f"  calibration of this draw: e^T C^-1 e = {m:.1f} for {len(e)} parameters "
+          f"(chi-square {len(e)}: mean {len(e)}, 95 % below {chi2.ppf(0.95, len(e)):.1f}; "
+          f"this draw at the {chi2.cdf(m, len(e)):.0%} point); over seeds: "
+          "python benchmarks/gn_fe.py demo-data")  # fmt: skip
     # the force alone at the solution: the force rows of the final window's Jacobian (no new
     # simulation), with the same prior
     res, obs = outcome.result, outcome.gn.problem.observations

@@ -1,0 +1,302 @@
+"""Gauss-Newton on the finite-element model: the issue's verification, figures printed.
+
+ca220-small, span 3's 16 droppers (independent per wire unless ``--draw paired``), through the
+CLI's path (``problem.gn.build_gn`` + ``problem.gn.run_gn``, the ``[gn]`` config of
+``--config`` over ``problem.gn.FE_GN_DEFAULTS`` and the GNConfig defaults). Synthetic references
+and surveys are written to ``--work`` (kept, so that reruns reuse them). One core of a shared
+machine: wall times noisy.
+
+    python benchmarks/gn_fe.py jacobian                 # columns vs full-run central differences
+    python benchmarks/gn_fe.py worth --seeds 3 1 2      # survey alone vs + force; calibration
+    python benchmarks/gn_fe.py demo-data --seeds 3 1 2  # the demo's data (survey at droppers 1 mm)
+    python benchmarks/gn_fe.py noise --seeds 1 2 3      # pure noise: chi2/nu of the design's force
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+CASE, SPANS, F_MAX = "ca220-small", (3, 3), 30.0
+
+
+def _setup(cache_dir):
+    from mpi4py import MPI
+
+    from problem.setup import build_setup
+    from problem.spec import ForwardSpec
+
+    fspec = ForwardSpec(CASE, f_max=F_MAX, cache_dir=cache_dir)
+    return fspec, build_setup(fspec, MPI.COMM_SELF)
+
+
+def _reference(work: Path, setup, seed: int, noise: float, draw: str, survey: str, survey_std,
+               survey_noise: bool = True, pure_noise: bool = False):  # fmt: skip
+    """(reference.nc, survey.csv or None) of the as-built draw ``seed`` (cached in ``work``)."""
+    from mpi4py import MPI
+
+    from inverse.io import write_dataset_atomic
+    from inverse.survey import write_survey_csv
+    from problem.runs import simulate_geometry, synthesise, synthetic_survey
+
+    tag = f"s{seed}-n{noise:g}-{draw}" + ("-pure" if pure_noise else "")
+    ref = work / f"ref-{tag}.nc"
+    if not ref.exists():
+        if pure_noise:  # the design's own force plus noise
+            from fem.signal import lowpass
+
+            ds = simulate_geometry(setup, setup.layout_full.zeros(), MPI.COMM_SELF)
+            rng = np.random.default_rng(seed + 1_000_003)
+            raw = ds.contact_force.values + rng.normal(0.0, noise, ds.sizes["time"])
+            ds["contact_force"] = ("time", raw, ds.contact_force.attrs)
+            dt = float(ds.attrs["time_step_s"])
+            cut = setup.case.simulation.filter_cutoff_hz
+            ds["contact_force_filtered"] = ("time", lowpass(raw, dt, cut), ds.contact_force.attrs)
+            ds.attrs["noise_std_N"] = float(noise)
+        else:
+            ds = synthesise(setup, MPI.COMM_SELF, seed=seed, noise_std=noise,
+                            dropper_spans=f"{SPANS[0]}:{SPANS[1]}", dropper_draw=draw)  # fmt: skip
+        write_dataset_atomic(ds, ref)
+    if survey == "none":
+        return ref, None
+    sv_path = work / f"survey-{tag}-{survey.replace(':', '')}-{survey_std:g}-{survey_noise:d}.csv"
+    if not sv_path.exists():
+        import xarray as xr
+
+        with xr.open_dataset(ref) as ds:
+            theta = ds.true_parameters.values if "true_parameters" in ds else None
+        if theta is None:
+            theta = setup.layout_full.zeros()
+        sv = synthetic_survey(setup, theta, survey, survey_std, seed, str(sv_path),
+                              noise=survey_noise)  # fmt: skip
+        write_survey_csv(sv_path, sv)
+    return ref, sv_path
+
+
+def _identify(fspec, ref, survey, config: dict, out: Path, use_force: bool = True):
+    """One GN identification through the CLI's path; returns (result, GNSetup, wall s)."""
+    from inverse.evaluator import SerialEvaluator
+    from problem.gn import build_gn, run_gn
+    from problem.spec import IdentificationSpec, Observation
+
+    obs = [Observation("force", str(ref))] if use_force else []
+    if survey is not None:
+        obs.append(Observation("survey", str(survey)))
+    gn = build_gn(IdentificationSpec(fspec, tuple(obs), "GN", spans=SPANS), force_std=None)
+    t0 = time.perf_counter()
+    res = run_gn(gn, SerialEvaluator(gn.forward_factory.build()), config, str(out))
+    return res, gn, time.perf_counter() - t0
+
+
+def _figures(res, gn, truth=None) -> dict:
+    """Errors, std, coverage of the 95 % intervals (identifiability >= 0.5, not at a bound)."""
+    truth = gn.truth if truth is None else truth
+    par = gn.problem.parameters
+    n = len(par)
+    err, std = res.theta - truth, res.std[:n]
+    ok = (res.identifiability[:n] >= 0.5) & ~res.at_bound[:n]
+    pm = np.array([0.5 * (err[i] + err[j]) for i, j in par.pairs])
+    chi = {b: float(c) for b, c in zip(res.block_names, res.fit.chi2_per_nu, strict=True)}
+    return {
+        "rms_error_mm": 1e3 * float(np.sqrt(np.mean(err**2))),
+        "pair_mean_error_mm": 1e3 * float(np.sqrt(np.mean(pm**2))) if pm.size else float("nan"),
+        "mean_std_mm": 1e3 * float(np.mean(std)),
+        "n_calibrated": int(ok.sum()),
+        "inside_95": int(np.sum(np.abs(err[ok]) <= 1.96 * std[ok])),
+        "sq_err": float(np.sum(err[ok] ** 2)),
+        "sq_std": float(np.sum(std[ok] ** 2)),
+        "at_bound": int(res.at_bound[:n].sum()),
+        "chi2_per_nu": chi,
+        "accepted_steps": sum(w.accepted_steps for w in res.windows),
+        "trial_steps": sum(w.accepted_steps + w.rejected_steps for w in res.windows),
+        "counts": res.counts.to_dict(),
+        "stages": [w.stage for w in res.windows],
+        # e^T C^-1 e over all parameters: chi-square with n degrees of freedom if calibrated
+        "mahalanobis": float(err @ np.linalg.solve(res.covariance[:n, :n], err)),
+        "n": n,
+    }
+
+
+def _row(label: str, f: dict, wall: float) -> str:
+    chi = " / ".join(f"{v:.2f}" for v in f["chi2_per_nu"].values())
+    c = f["counts"]
+    return (
+        f"| {label} | {f['rms_error_mm']:.3f} | {f['pair_mean_error_mm']:.3f} | "
+        f"{f['mean_std_mm']:.3f} | {f['inside_95']}/{f['n_calibrated']} | "
+        f"{np.sqrt(f['sq_err'] / max(f['sq_std'], 1e-30)):.2f} | {chi} | "
+        f"{f['accepted_steps']}/{f['trial_steps']} | {c['full_runs']} + {c['restarted_runs']} "
+        f"+ {c['static_solves']} | {wall:.0f} s |"
+    )
+
+
+HEAD = (
+    "| run | RMS error (mm) | pair-mean error (mm) | mean posterior std (mm) | inside 95 % "
+    "| RMS err / RMS std | chi2/nu per block | steps accepted | full + restarted runs + static "
+    "solves | wall |\n|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
+def _summary(rows: list[dict], label: str) -> None:
+    inside = sum(f["inside_95"] for f in rows)
+    n = sum(f["n_calibrated"] for f in rows)
+    ratio = np.sqrt(sum(f["sq_err"] for f in rows) / max(sum(f["sq_std"] for f in rows), 1e-30))
+    acc = sum(f["accepted_steps"] for f in rows) / max(1, sum(f["trial_steps"] for f in rows))
+    maha = sum(f["mahalanobis"] for f in rows)
+    dof = sum(f["n"] for f in rows)
+    print(
+        f"{label}: sum of e^T C^-1 e {maha:.1f} for {dof} parameters (calibrated: {dof} "
+        f"+- {np.sqrt(2 * dof):.1f}); per run " + ", ".join(f"{f['mahalanobis']:.1f}" for f in rows)
+    )
+    print(
+        f"{label}: {inside} of {n} truths inside the 95 % intervals ({inside / max(n, 1):.0%}); "
+        f"RMS error / RMS std {ratio:.2f}; steps accepted {acc:.0%}; mean RMS error "
+        f"{np.mean([f['rms_error_mm'] for f in rows]):.3f} mm, mean posterior std "
+        f"{np.mean([f['mean_std_mm'] for f in rows]):.3f} mm"
+    )
+
+
+def cmd_worth(args, config) -> None:
+    fspec, setup = _setup(args.cache_dir)
+    work = Path(args.work)
+    alone, both = [], []
+    print(HEAD)
+    for seed in args.seeds:
+        ref, sv = _reference(work, setup, seed, args.force_std, args.draw, args.survey,
+                             args.survey_std)  # fmt: skip
+        res, gn, wall = _identify(fspec, ref, sv, config, work / f"gn-alone-{seed}.nc", False)
+        truth = gn.truth if gn.truth is not None else _truth_of(ref, gn)
+        f = _figures(res, gn, truth)
+        alone.append(f)
+        print(_row(f"seed {seed}, survey {args.survey} alone", f, wall), flush=True)
+        res, gn, wall = _identify(fspec, ref, sv, config, work / f"gn-both-{seed}.nc")
+        f = _figures(res, gn)
+        both.append(f)
+        print(_row(f"seed {seed}, survey + force {args.force_std:g} N", f, wall), flush=True)
+    _summary(alone, "survey alone")
+    _summary(both, "survey + force")
+    ea = np.mean([f["rms_error_mm"] for f in alone])
+    eb = np.mean([f["rms_error_mm"] for f in both])
+    sa = np.mean([f["mean_std_mm"] for f in alone])
+    sb = np.mean([f["mean_std_mm"] for f in both])
+    print(f"force worth: RMS error {eb:.3f} / {ea:.3f} mm = {eb / ea:.3f}; mean posterior std "
+          f"{sb:.3f} / {sa:.3f} mm = {sb / sa:.3f} (criterion: each <= 0.5)")  # fmt: skip
+
+
+def _truth_of(ref, gn):
+    from problem.identification import true_theta_of
+
+    return true_theta_of(str(ref), gn.layout)
+
+
+def cmd_demo_data(args, config) -> None:
+    fspec, setup = _setup(args.cache_dir)
+    work = Path(args.work)
+    rows = []
+    print(HEAD)
+    for seed in args.seeds:
+        ref, sv = _reference(work, setup, seed, args.force_std, args.draw, "droppers", 1e-3)
+        res, gn, wall = _identify(fspec, ref, sv, config, work / f"gn-demo-{seed}.nc")
+        f = _figures(res, gn)
+        rows.append(f)
+        print(_row(f"seed {seed}, survey droppers 1 mm + force {args.force_std:g} N", f, wall))
+    _summary(rows, "demo data")
+
+
+def cmd_noise(args, config) -> None:
+    fspec, setup = _setup(args.cache_dir)
+    work = Path(args.work)
+    chis = []
+    for seed in args.seeds:
+        ref, _ = _reference(work, setup, seed, args.force_std, args.draw, "none", None,
+                            pure_noise=True)  # fmt: skip
+        res, gn, wall = _identify(fspec, ref, None, config, work / f"gn-noise-{seed}.nc")
+        f = _figures(res, gn, np.zeros(len(gn.problem.parameters)))
+        c = next(iter(f["chi2_per_nu"].values()))
+        chis.append(c)
+        print(f"seed {seed}: pure noise {args.force_std:g} N raw, force chi2/nu {c:.3f}, "
+              f"RMS estimate {f['rms_error_mm']:.3f} mm, mean std {f['mean_std_mm']:.3f} mm, "
+              f"counts {f['counts']}, {wall:.0f} s", flush=True)  # fmt: skip
+    print(f"pure noise: chi2/nu mean {np.mean(chis):.3f} ({min(chis):.3f}..{max(chis):.3f})")
+
+
+def cmd_jacobian(args, config) -> None:
+    """Columns as GN computes them (restart variants) against full-run central differences."""
+    from inverse.evaluator import EvalRequest, SerialEvaluator
+    from inverse.gauss_newton import GNConfig, _Window
+    from inverse.replay import ReplayingEvaluator
+    from problem.gn import build_gn
+    from problem.spec import IdentificationSpec, Observation
+
+    fspec, setup = _setup(args.cache_dir)
+    work = Path(args.work)
+    ref, _ = _reference(work, setup, args.seeds[0], args.force_std, args.draw, "none", None)
+    gn = build_gn(IdentificationSpec(fspec, (Observation("force", str(ref)),), "GN", spans=SPANS))
+    par, obs = gn.problem.parameters, gn.problem.observations
+    n = len(par)
+    ev = ReplayingEvaluator(SerialEvaluator(gn.forward_factory.build()))
+    q0 = obs.initial_nuisance()
+    variants = [
+        {"restart_margin": None},
+        {"restart_margin": 60.0, "restart_per": "span"},
+        {"restart_margin": 20.0, "restart_per": "span"},
+        {"restart_margin": 5.0, "restart_per": "span"},
+        {"restart_margin": 30.0},
+        {"restart_margin": 5.0},
+    ]
+    h = GNConfig().fd_step
+    print("| point | columns | max rel. error (norm) | median | runs |\n|---|---|---|---|---|")
+    for label, theta in (("truth", gn.truth), ("design", np.zeros(n))):
+        cols = []
+        for i in range(n):
+            tp, tm = theta.copy(), theta.copy()
+            tp[i] += h
+            tm[i] -= h
+            rp, rm = ev.map([EvalRequest(tp, jacobian=True), EvalRequest(tm, jacobian=True)])
+            cols.append((obs.predict(rp, q0) - obs.predict(rm, q0)) / (2 * h))
+        jc = obs.whiten(np.column_stack(cols))
+        for v in variants:
+            win = _Window(gn.problem, ev, GNConfig(**v), np.arange(n))
+            (s,) = win.full_runs([theta], [q0])
+            j = win.jacobian(s)[:, :n]
+            rel = np.linalg.norm(j - jc, axis=0) / np.linalg.norm(jc, axis=0)
+            print(f"| {label} | {json.dumps(v)} | {rel.max():.3g} | {np.median(rel):.3g} | "
+                  f"{n} |", flush=True)  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("what", choices=("jacobian", "worth", "demo-data", "noise"))
+    ap.add_argument("--seeds", type=int, nargs="+", default=[3, 1, 2])
+    ap.add_argument("--config", default=None, help="TOML file with a [gn] table")
+    ap.add_argument("--force-std", type=float, default=2.0, help="N, raw force noise")
+    ap.add_argument("--survey", default="masts+midspan")
+    ap.add_argument("--survey-std", type=float, default=2e-3, help="m")
+    ap.add_argument("--draw", default="independent", choices=("independent", "paired"))
+    ap.add_argument("--work", default="out/gn-fe", help="folder of references and results")
+    ap.add_argument("--cache-dir", default=None, help="modal basis cache (default: ~/.cache)")
+    args = ap.parse_args()
+    from problem.spec import default_cache_dir
+
+    args.cache_dir = args.cache_dir or default_cache_dir()
+    Path(args.work).mkdir(parents=True, exist_ok=True)
+    config = {}
+    if args.config:
+        import tomllib
+
+        config = tomllib.loads(Path(args.config).read_text())
+    from problem.gn import FE_GN_DEFAULTS
+
+    print(f"[gn] {json.dumps(config.get('gn', {}))} over {json.dumps(FE_GN_DEFAULTS)}")
+    {"jacobian": cmd_jacobian, "worth": cmd_worth, "demo-data": cmd_demo_data,
+     "noise": cmd_noise}[args.what](args, config)  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

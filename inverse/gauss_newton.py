@@ -526,15 +526,17 @@ class _Window:
         stats["iterations"] += 1
         lam, grow = cfg.lambda0, 2.0
         swap_rounds = 0
+        steps = 0  # accepted steps of the main descent (multistart descents not counted)
         while True:
             stalled = None
             while stalled is None:
-                if stats["accepted"] >= cfg.max_iterations:
+                if steps >= cfg.max_iterations:
                     stalled = "max_iterations"
                     break
                 t, lam, grow, stalled = self.trial(s, J, lam, grow, stats)
                 if stalled:
                     break
+                steps += 1
                 decrease = s.objective - t.objective
                 s = t
                 J = self.jacobian(s)  # also the posterior's, if this is the solution

@@ -91,8 +91,9 @@ class GNConfig:
         (1 = one pair at a time).
     multistart_starts, multistart_iterations, multistart_chi2 : when no swap lowers Phi and
         chi2 per data point is still above ``multistart_chi2`` (model or basin error), short
-        descents of ``multistart_iterations`` steps from the ``multistart_starts`` best swap
-        candidates; the best end point is kept if it lowers Phi (0 starts = off).
+        descents of ``multistart_iterations`` steps from ``multistart_starts`` swap candidates
+        (the mirror image first, then the lowest Phi); the best end point is kept if it lowers
+        Phi (0 starts = off).
     window_size : spans per window, None = all spans in one window; window_overlap : spans.
     static_first : with static data (surveys) and dynamic data (records), first fit the static
         data alone (static solves only, cheap, nearly linear), window by window, and start the
@@ -403,9 +404,10 @@ class _Window:
         every candidate, lowest Phi first (the starts of :meth:`multistart`).
 
         Candidates: every run of up to ``swap_block_length`` consecutive free pairs (ordered
-        by x) exchanged together. The force sees mostly the lower wire of a pair, so which
-        wire is which can be wrong over a stretch of several positions; exchanging one pair of
-        such a stretch alone does not lower Phi, exchanging the stretch does.
+        by x) exchanged together, and all pairs exchanged (the mirror image). The force sees
+        mostly the lower wire of a pair, so which wire is which can be wrong over a stretch of
+        several positions; exchanging one pair of such a stretch alone does not lower Phi,
+        exchanging the stretch does.
         """
         in_window = set(self.free.tolist())
         par = self.p.parameters
@@ -420,6 +422,9 @@ class _Window:
             for b in range(a + 1, min(len(pairs), a + self.cfg.swap_block_length) + 1)
             if any(differ[a:b])
         ]
+        everything = tuple(range(len(pairs)))
+        if any(differ) and everything not in blocks:  # the mirror image: always a candidate
+            blocks.append(everything)
         if not blocks:
             return None, 0, []
 
@@ -432,7 +437,13 @@ class _Window:
 
         states = self.full_runs([swapped(b) for b in blocks], [s.nuisance] * len(blocks))
         n = len(states)
-        ranked = sorted(states, key=lambda t: t.objective)
+        # the starts of a multistart: the mirror image (all pairs exchanged; the force hardly
+        # tells it from the right labelling once both are refitted), then the lowest Phi
+        mirror = [t for b, t in zip(blocks, states, strict=True) if b == everything]
+        ranked = mirror + sorted(
+            (t for b, t in zip(blocks, states, strict=True) if b != everything),
+            key=lambda t: t.objective,
+        )
         order = sorted(
             (k for k, t in enumerate(states) if t.objective < s.objective),
             key=lambda k: states[k].objective,

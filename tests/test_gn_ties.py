@@ -69,3 +69,26 @@ def test_pair_mean_stage_ends_at_the_same_linear_least_squares_solution():
     pairs = staged.windows[0]
     assert pairs.accepted_steps >= 1
     assert np.all(pairs.theta[0::2] == pairs.theta[1::2])  # design differences (0) kept
+
+
+def test_swap_candidates_are_runs_of_consecutive_pairs_and_the_mirror_image():
+    from inverse.gauss_newton import _Window
+    from inverse.replay import ReplayingEvaluator
+
+    par = dropper_parameters(n_spans=1, positions=4)  # 4 pairs
+    x = model_grid(80.0)
+    toy = LinearToy(par, x, seed=1)
+    obs = RecordObservation("ref", x, x, toy.base.copy(), (5.0, 75.0), SPEED, DT, 2.0,
+                            estimate=())  # fmt: skip
+    prob = GNProblem(par, ObservationSet([obs]))
+    theta = np.array([0.01, -0.01, 0.004, 0.0, -0.02, 0.02, 0.003, 0.006])
+    for length, n_blocks in ((8, 10), (2, 7 + 1), (1, 4 + 1)):  # runs (+ the mirror image)
+        cfg = GNConfig(swap_block_length=length)
+        win = _Window(prob, ReplayingEvaluator(SerialEvaluator(toy)), cfg, np.arange(8))
+        (s,) = win.full_runs([theta], [np.zeros(0)])
+        _, n, ranked = win.swap_trial(s)
+        assert n >= n_blocks and len(ranked) == n_blocks
+        mirror = theta.reshape(4, 2)[:, ::-1].reshape(-1)
+        np.testing.assert_array_equal(ranked[0].theta, mirror)  # the mirror is the first start
+        rest = [t.objective for t in ranked[1:]]
+        assert rest == sorted(rest)

@@ -94,6 +94,12 @@ class GNConfig:
         descents of ``multistart_iterations`` steps from ``multistart_starts`` swap candidates
         (the mirror image first, then the lowest Phi); the best end point is kept if it lowers
         Phi (0 starts = off).
+    polish_directions, polish_rounds : at the end of a window, probe Phi by full runs at +-1
+        posterior std along the ``polish_directions`` weakest posterior directions, move to
+        the parabola's minimum along each (within +-2 std) if that lowers Phi, and recompute
+        the Jacobian; up to ``polish_rounds`` rounds (0 directions = off). Where the forward is
+        not smooth below the finite-difference step (contact switching), the Jacobian's
+        gradient along the weakest directions is unreliable and the descent stops short there.
     window_size : spans per window, None = all spans in one window; window_overlap : spans.
     static_first : with static data (surveys) and dynamic data (records), first fit the static
         data alone (static solves only, cheap, nearly linear), window by window, and start the
@@ -127,6 +133,8 @@ class GNConfig:
     multistart_starts: int = 0
     multistart_iterations: int = 4
     multistart_chi2: float = 3.0
+    polish_directions: int = 0
+    polish_rounds: int = 2
     window_size: int | None = None
     window_overlap: int = 0
     static_first: bool = True
@@ -151,7 +159,7 @@ class GNConfig:
         need(self.multistart_chi2 >= 0, "multistart_chi2", ">= 0")
         for key in (
             "max_iterations", "max_rejections", "max_swap_rounds", "n_weak_directions",
-            "multistart_starts", "multistart_iterations",
+            "multistart_starts", "multistart_iterations", "polish_directions", "polish_rounds",
         ):  # fmt: skip
             v = getattr(self, key)
             need(isinstance(v, int) and v >= 0, key, "an integer >= 0")
@@ -483,6 +491,37 @@ class _Window:
                 best = t
         return best if best is not None and best.objective < s.objective else None
 
+    def polish(self, s: _State, J: np.ndarray, stats: dict) -> tuple[_State, np.ndarray]:
+        """Parabolic moves along the weakest posterior directions, checked by full runs."""
+        k = min(self.cfg.polish_directions, self.scale.size)
+        for _ in range(self.cfg.polish_rounds if k else 0):
+            cov = laplace_covariance(J, self.scale) / np.outer(self.scale, self.scale)
+            lam, vec = np.linalg.eigh(cov)  # scaled variables: parameters and nuisances alike
+            dirs = [self.scale * vec[:, -1 - d] * np.sqrt(lam[-1 - d]) for d in range(k)]
+            z0 = self.z_of(s)
+            probes = [np.clip(z0 + sg * d, self.lo, self.hi) for d in dirs for sg in (-1.0, 1.0)]
+            states = self.full_runs(*zip(*[self.split(s, z) for z in probes], strict=True))
+            stats["polish_runs"] += len(states)
+            move = np.zeros_like(z0)
+            for d, (lo, hi) in zip(dirs, zip(states[::2], states[1::2], strict=True), strict=True):
+                a = 0.5 * (lo.objective + hi.objective) - s.objective
+                b = 0.5 * (hi.objective - lo.objective)
+                if a > 0 and np.isfinite(a + b):
+                    move += float(np.clip(-b / (2.0 * a), -2.0, 2.0)) * d
+            best = min(states, key=lambda t: t.objective)
+            if np.any(move):
+                (t,) = self.full_runs(*zip(self.split(s, np.clip(z0 + move, self.lo, self.hi))))
+                stats["polish_runs"] += 1
+                if t.objective < best.objective:
+                    best = t
+            if not best.objective < s.objective - self.cfg.chi2_tol:
+                break
+            stats["polish_moves"] += 1
+            s = best
+            J = self.jacobian(s)
+            stats["iterations"] += 1
+        return s, J
+
     def misfit(self, s: _State) -> float:
         """chi2 per data point at ``s`` (about chi2/nu when the data outnumber the unknowns)."""
         return s.chi2 / max(1, self.p.observations.n_data)
@@ -531,6 +570,8 @@ class _Window:
             "swap_trials": 0,
             "swaps_accepted": 0,
             "multistarts": 0,
+            "polish_runs": 0,
+            "polish_moves": 0,
             "history": [],
         }
         J = self.jacobian(s)
@@ -571,6 +612,7 @@ class _Window:
             J = self.jacobian(s)
             stats["iterations"] += 1
             lam, grow = cfg.lambda0, 2.0
+        s, J = self.polish(s, J, stats)
         stats["stop_reason"] = reason
         return s, J, stats
 

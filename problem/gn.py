@@ -42,13 +42,17 @@ DEFAULT_FORCE_STD_N = 1.0  # N, raw noise std of a record that does not say
 # the user's [gn] table: full-run Jacobian columns (restarts 5-30 m before a dropper are 10-200 %
 # off there), frequency continuation 2 -> 5 -> 10 Hz before the 20 Hz fit, and short descents
 # from the mirror image and the best swap candidates while chi2 per data point stays above 3,
-# up to 6 swap rounds (the right basin from the design with a sparse survey).
+# up to 6 swap rounds (the right basin from the design with a sparse survey); at the end, moves
+# along the 4 weakest posterior directions checked by full runs (the descent stops short there:
+# the forward is not smooth below the 0.2 mm finite-difference step).
 FE_GN_DEFAULTS = {
     "restart_margin": None,
     "cutoffs": [2.0, 5.0, 10.0],
     "multistart_starts": 3,
     "max_iterations": 15,
     "max_swap_rounds": 6,
+    "polish_directions": 4,
+    "polish_rounds": 3,
 }
 
 

@@ -24,7 +24,7 @@ def test_gn_recovers_the_droppers_from_force_and_survey(tmp_path):
     argv += ["--survey-std", "1e-3", "--survey-exact", "--out", str(ref), *common]
     assert main(argv) == 0
     cfg = tmp_path / "gn.toml"
-    cfg.write_text('[gn]\nmax_iterations = 8\ncutoffs = []\n')
+    cfg.write_text("[gn]\nmax_iterations = 8\ncutoffs = []\n")
     out = tmp_path / "gn.nc"
     argv = ["identify", "ca220-small", "--reference", str(ref), "--survey"]
     argv += [str(tmp_path / "ref.survey.csv"), "--algorithm", "GN", "--spans", "3:3"]

@@ -20,9 +20,10 @@ all the data (the global error). Per iteration:
 - a projected Levenberg-Marquardt step (Marquardt scaling, Nielsen's damping update) on the
   free variables not held at a bound; its trial point is evaluated by a FULL run (no restart)
   and accepted if it lowers Phi;
-- when the descent stalls, the twin-wire swap trial: each free pair ``(i, j)`` exchanged, all
-  in one batch of full runs; the best (or the union of the improving swaps, if better) is kept
-  if Phi drops, and the descent continues.
+- when the descent stalls, the twin-wire swap trial: each run of up to ``swap_block_length``
+  consecutive free pairs exchanged, all in one batch of full runs; the best (or the union of
+  the improving, non-overlapping swaps, if better) is kept if Phi drops, and the descent
+  continues.
 
 :func:`identify_gn` runs the windows in order (each starting from the previous estimate), then
 one Jacobian over all parameters at the solution for the joint Laplace posterior.
@@ -38,7 +39,9 @@ import numpy as np
 
 from inverse.errors import UserError
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
+from inverse.gn_continuation import continuation_cutoffs, low_passed_observations
 from inverse.gn_parameters import GNParameters, windows_of
+from inverse.gn_ties import TiedEvaluator, pair_tie
 from inverse.posterior import (
     BlockFit,
     WeakDirections,
@@ -84,10 +87,31 @@ class GNConfig:
         down to it, direction kept); None = no cap (damping alone controls the step).
     swap_trials : try exchanging twin-wire pairs when the descent stalls.
     max_swap_rounds : swap rounds per window. swap_min_difference : m, pairs closer are skipped.
+    swap_block_length : longest run of consecutive pairs exchanged together in a swap trial
+        (1 = one pair at a time).
+    multistart_starts, multistart_iterations, multistart_chi2 : when no swap lowers Phi and
+        chi2 per data point is still above ``multistart_chi2`` (model or basin error), short
+        descents of ``multistart_iterations`` steps from ``multistart_starts`` swap candidates
+        (the mirror image first, then the lowest Phi); the best end point is kept if it lowers
+        Phi (0 starts = off).
+    polish_directions, polish_rounds : at the end of a window, probe Phi by full runs at +-1
+        posterior std along the ``polish_directions`` weakest posterior directions, move to
+        the parabola's minimum along each (within +-2 std) if that lowers Phi, and recompute
+        the Jacobian; up to ``polish_rounds`` rounds (0 directions = off). Where the forward is
+        not smooth below the finite-difference step (contact switching), the Jacobian's
+        gradient along the weakest directions is unreliable and the descent stops short there.
     window_size : spans per window, None = all spans in one window; window_overlap : spans.
     static_first : with static data (surveys) and dynamic data (records), first fit the static
         data alone (static solves only, cheap, nearly linear), window by window, and start the
         fit of all data from there: a survey brings the start into the force's basin.
+    pair_means_first : with dynamic data and twin-wire pairs, fit all data with each pair tied
+        to its mean first (the half-differences kept from the previous stage; a linear
+        reparametrisation, :mod:`inverse.gn_ties`), window by window, then free every
+        parameter: the force sees pair means far better than pair differences.
+    cutoffs : Hz, frequency continuation: before the full-band fit, fit all data with the force
+        records low-passed at each of these cutoffs in turn (increasing, each below the
+        records' filter; :mod:`inverse.gn_continuation`); () = none. With pair_means_first,
+        these stages fit pair means too.
     n_weak_directions : weakest directions reported.
     """
 
@@ -105,9 +129,17 @@ class GNConfig:
     swap_trials: bool = True
     max_swap_rounds: int = 3
     swap_min_difference: float = 1e-4
+    swap_block_length: int = 8
+    multistart_starts: int = 0
+    multistart_iterations: int = 4
+    multistart_chi2: float = 3.0
+    polish_directions: int = 0
+    polish_rounds: int = 2
     window_size: int | None = None
     window_overlap: int = 0
     static_first: bool = True
+    pair_means_first: bool = False
+    cutoffs: tuple[float, ...] = ()
     n_weak_directions: int = 5
 
     def __post_init__(self):
@@ -119,7 +151,16 @@ class GNConfig:
         need(self.restart_margin is None or self.restart_margin >= 0, "restart_margin", ">= 0 m")
         need(self.restart_per in ("parameter", "span"), "restart_per", "'parameter' or 'span'")
         need(self.column_length is None or self.column_length > 0, "column_length", "> 0 m")
-        for key in ("max_iterations", "max_rejections", "max_swap_rounds", "n_weak_directions"):
+        need(
+            isinstance(self.swap_block_length, int) and self.swap_block_length >= 1,
+            "swap_block_length",
+            "an integer >= 1",
+        )
+        need(self.multistart_chi2 >= 0, "multistart_chi2", ">= 0")
+        for key in (
+            "max_iterations", "max_rejections", "max_swap_rounds", "n_weak_directions",
+            "multistart_starts", "multistart_iterations", "polish_directions", "polish_rounds",
+        ):  # fmt: skip
             v = getattr(self, key)
             need(isinstance(v, int) and v >= 0, key, "an integer >= 0")
         need(self.max_rejections >= 1, "max_rejections", "an integer >= 1")
@@ -129,6 +170,11 @@ class GNConfig:
         need(self.lambda0 >= 0, "lambda0", ">= 0")
         need(self.max_step is None or self.max_step > 0, "max_step", "> 0 (prior std) or null")
         need(self.swap_min_difference >= 0, "swap_min_difference", ">= 0 m")
+        need(
+            all(c > 0 for c in self.cutoffs) and list(self.cutoffs) == sorted(self.cutoffs),
+            "cutoffs",
+            "increasing cutoffs > 0 Hz",
+        )
         need(
             self.window_size is None
             or (isinstance(self.window_size, int) and self.window_size >= 1),
@@ -145,6 +191,8 @@ class GNConfig:
                 raise UserError(f"config: gn.{k}: unknown key (allowed: {sorted(allowed)})")
         if d.get("window_size") == "all":
             d["window_size"] = None
+        if "cutoffs" in d:
+            d["cutoffs"] = tuple(float(c) for c in d["cutoffs"])
         return cls(**d)
 
     def to_dict(self) -> dict:
@@ -190,7 +238,10 @@ class WindowResult:
     stop_reason: str
     counts: EvaluationCounts
     history: list[dict] = field(default_factory=list)
-    stage: str = "all"  # "static" (static data only, see GNConfig.static_first) or "all"
+    # "static" (static data only, see GNConfig.static_first), "pairs" (pair means only, see
+    # GNConfig.pair_means_first: theta is expanded to all parameters, the Jacobian and the
+    # covariance are over the pair means) or "all"
+    stage: str = "all"
 
     @property
     def accepted_fraction(self) -> float:
@@ -356,39 +407,124 @@ class _Window:
         return dz, predicted
 
     # swap trial --------------------------------------------------------------------------
-    def swap_trial(self, s: _State) -> tuple[_State | None, int]:
-        """Best state among the twin-wire swaps (None if none lowers Phi), trials made."""
+    def swap_trial(self, s: _State) -> tuple[_State | None, int, list[_State]]:
+        """Best state among the twin-wire swaps (None if none lowers Phi), trials made, and
+        every candidate, lowest Phi first (the starts of :meth:`multistart`).
+
+        Candidates: every run of up to ``swap_block_length`` consecutive free pairs (ordered
+        by x) exchanged together, and all pairs exchanged (the mirror image). The force sees
+        mostly the lower wire of a pair, so which wire is which can be wrong over a stretch of
+        several positions; exchanging one pair of such a stretch alone does not lower Phi,
+        exchanging the stretch does.
+        """
         in_window = set(self.free.tolist())
-        pairs = [
-            (i, j)
-            for i, j in self.p.parameters.pairs
-            if i in in_window
-            and j in in_window
-            and abs(s.theta[i] - s.theta[j]) > self.cfg.swap_min_difference
+        par = self.p.parameters
+        pairs = sorted(
+            ((i, j) for i, j in par.pairs if i in in_window and j in in_window),
+            key=lambda p: par.x[p[0]],
+        )
+        differ = [abs(s.theta[i] - s.theta[j]) > self.cfg.swap_min_difference for i, j in pairs]
+        blocks = [
+            tuple(range(a, b))
+            for a in range(len(pairs))
+            for b in range(a + 1, min(len(pairs), a + self.cfg.swap_block_length) + 1)
+            if any(differ[a:b])
         ]
-        if not pairs:
-            return None, 0
-        thetas = []
-        for i, j in pairs:
+        everything = tuple(range(len(pairs)))
+        if any(differ) and everything not in blocks:  # the mirror image: always a candidate
+            blocks.append(everything)
+        if not blocks:
+            return None, 0, []
+
+        def swapped(ks) -> np.ndarray:
             th = s.theta.copy()
-            th[i], th[j] = s.theta[j], s.theta[i]
-            thetas.append(th)
-        states = self.full_runs(thetas, [s.nuisance] * len(thetas))
-        better = [k for k, t in enumerate(states) if t.objective < s.objective]
-        n = len(states)
-        if not better:
-            return None, n
-        best = min((states[k] for k in better), key=lambda t: t.objective)
-        if len(better) > 1:
-            th = s.theta.copy()
-            for k in better:
+            for k in ks:
                 i, j = pairs[k]
                 th[i], th[j] = s.theta[j], s.theta[i]
-            (union,) = self.full_runs([th], [s.nuisance])
+            return th
+
+        states = self.full_runs([swapped(b) for b in blocks], [s.nuisance] * len(blocks))
+        n = len(states)
+        # the starts of a multistart: the mirror image (all pairs exchanged; the force hardly
+        # tells it from the right labelling once both are refitted), then the lowest Phi
+        mirror = [t for b, t in zip(blocks, states, strict=True) if b == everything]
+        ranked = mirror + sorted(
+            (t for b, t in zip(blocks, states, strict=True) if b != everything),
+            key=lambda t: t.objective,
+        )
+        order = sorted(
+            (k for k, t in enumerate(states) if t.objective < s.objective),
+            key=lambda k: states[k].objective,
+        )
+        if not order:
+            return None, n, ranked
+        best = states[order[0]]
+        union, used = [], set()
+        for k in order:  # the improving blocks that do not overlap, best first
+            if used.isdisjoint(blocks[k]):
+                union.append(k)
+                used.update(blocks[k])
+        if len(union) > 1:
+            (u,) = self.full_runs([swapped(sorted(used))], [s.nuisance])
             n += 1
-            if union.objective < best.objective:
-                best = union
-        return best, n
+            if u.objective < best.objective:
+                best = u
+        return best, n, ranked
+
+    def multistart(self, s: _State, starts: list[_State], stats: dict) -> _State | None:
+        """Short descents (``multistart_iterations`` steps, no swaps) from each of ``starts``;
+        the best end point if it lowers Phi below ``s``'s, else None."""
+        best = None
+        for t in starts:
+            stats["multistarts"] += 1
+            J = self.jacobian(t)
+            stats["iterations"] += 1
+            lam, grow = self.cfg.lambda0, 2.0
+            for _ in range(self.cfg.multistart_iterations):
+                u, lam, grow, stalled = self.trial(t, J, lam, grow, stats)
+                if stalled:
+                    break
+                t = u
+                J = self.jacobian(t)
+                stats["iterations"] += 1
+            if best is None or t.objective < best.objective:
+                best = t
+        return best if best is not None and best.objective < s.objective else None
+
+    def polish(self, s: _State, J: np.ndarray, stats: dict) -> tuple[_State, np.ndarray]:
+        """Parabolic moves along the weakest posterior directions, checked by full runs."""
+        k = min(self.cfg.polish_directions, self.scale.size)
+        for _ in range(self.cfg.polish_rounds if k else 0):
+            cov = laplace_covariance(J, self.scale) / np.outer(self.scale, self.scale)
+            lam, vec = np.linalg.eigh(cov)  # scaled variables: parameters and nuisances alike
+            dirs = [self.scale * vec[:, -1 - d] * np.sqrt(lam[-1 - d]) for d in range(k)]
+            z0 = self.z_of(s)
+            probes = [np.clip(z0 + sg * d, self.lo, self.hi) for d in dirs for sg in (-1.0, 1.0)]
+            states = self.full_runs(*zip(*[self.split(s, z) for z in probes], strict=True))
+            stats["polish_runs"] += len(states)
+            move = np.zeros_like(z0)
+            for d, (lo, hi) in zip(dirs, zip(states[::2], states[1::2], strict=True), strict=True):
+                a = 0.5 * (lo.objective + hi.objective) - s.objective
+                b = 0.5 * (hi.objective - lo.objective)
+                if a > 0 and np.isfinite(a + b):
+                    move += float(np.clip(-b / (2.0 * a), -2.0, 2.0)) * d
+            best = min(states, key=lambda t: t.objective)
+            if np.any(move):
+                (t,) = self.full_runs(*zip(self.split(s, np.clip(z0 + move, self.lo, self.hi))))
+                stats["polish_runs"] += 1
+                if t.objective < best.objective:
+                    best = t
+            if not best.objective < s.objective - self.cfg.chi2_tol:
+                break
+            stats["polish_moves"] += 1
+            s = best
+            J = self.jacobian(s)
+            stats["iterations"] += 1
+        return s, J
+
+    def misfit(self, s: _State) -> float:
+        """chi2 per data point at ``s`` (about chi2/nu when the data outnumber the unknowns)."""
+        return s.chi2 / max(1, self.p.observations.n_data)
 
     # the loop ----------------------------------------------------------------------------
     def enough(self, s: _State) -> float:
@@ -433,21 +569,26 @@ class _Window:
             "rejected": 0,
             "swap_trials": 0,
             "swaps_accepted": 0,
+            "multistarts": 0,
+            "polish_runs": 0,
+            "polish_moves": 0,
             "history": [],
         }
         J = self.jacobian(s)
         stats["iterations"] += 1
         lam, grow = cfg.lambda0, 2.0
         swap_rounds = 0
+        steps = 0  # accepted steps of the main descent (multistart descents not counted)
         while True:
             stalled = None
             while stalled is None:
-                if stats["accepted"] >= cfg.max_iterations:
+                if steps >= cfg.max_iterations:
                     stalled = "max_iterations"
                     break
                 t, lam, grow, stalled = self.trial(s, J, lam, grow, stats)
                 if stalled:
                     break
+                steps += 1
                 decrease = s.objective - t.objective
                 s = t
                 J = self.jacobian(s)  # also the posterior's, if this is the solution
@@ -460,8 +601,10 @@ class _Window:
             ):
                 break
             swap_rounds += 1
-            swapped, n = self.swap_trial(s)
+            swapped, n, ranked = self.swap_trial(s)
             stats["swap_trials"] += n
+            if swapped is None and cfg.multistart_starts and self.misfit(s) > cfg.multistart_chi2:
+                swapped = self.multistart(s, ranked[: cfg.multistart_starts], stats)
             if swapped is None:
                 break
             stats["swaps_accepted"] += 1
@@ -469,6 +612,7 @@ class _Window:
             J = self.jacobian(s)
             stats["iterations"] += 1
             lam, grow = cfg.lambda0, 2.0
+        s, J = self.polish(s, J, stats)
         stats["stop_reason"] = reason
         return s, J, stats
 
@@ -563,6 +707,18 @@ def jacobian_at(
     return win.jacobian(s), s.residual_w
 
 
+def _pair_mean_window(
+    problem: GNProblem, ev: ReplayingEvaluator, spans, theta, q, cfg: GNConfig
+) -> WindowResult:
+    """The window of ``spans`` with every twin pair tied to its mean (stage ``"pairs"``)."""
+    tie = pair_tie(problem.parameters, problem.parameters.clip(theta))
+    tied = GNProblem(tie.reduced, problem.observations)
+    w = solve_window(tied, TiedEvaluator(ev, tie), spans, tie.project(theta), q, cfg)
+    w.theta = tie.expand(w.theta)
+    w.stage = "pairs"
+    return w
+
+
 def _window_journal(journal_dir, key: str, label: str) -> Journal | None:
     if journal_dir is None:
         return None
@@ -604,6 +760,22 @@ def identify_gn(
             w.stage = "static"
             windows.append(w)
             theta = w.theta
+    stages = [(f"lowpass-{c:g}Hz", c) for c in continuation_cutoffs(cfg.cutoffs, obs)]
+    if cfg.pair_means_first and par.pairs and obs.dynamic:
+        stages.append(("pairs", None))
+    for label, cutoff in stages:
+        staged = problem
+        if cutoff is not None:
+            staged = GNProblem(par, low_passed_observations(obs, cutoff))
+        for k, spans in enumerate(plan):
+            ev.use_journal(_window_journal(journal_dir, key, f"{label}-w{k}"))
+            if cfg.pair_means_first and par.pairs:
+                w = _pair_mean_window(staged, ev, spans, theta, q, cfg)
+            else:
+                w = solve_window(staged, ev, spans, theta, q, cfg)
+            w.stage = label if cfg.pair_means_first is False or cutoff is None else f"{label}-pairs"
+            windows.append(w)
+            theta, q = w.theta, w.nuisance
     final_windows = []
     for k, spans in enumerate(plan):
         ev.use_journal(_window_journal(journal_dir, key, f"w{k}"))

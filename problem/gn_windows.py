@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from inverse.errors import UserError
 from inverse.gauss_newton import (
     GNConfig,
     GNProblem,
@@ -26,6 +27,7 @@ from inverse.gauss_newton import (
     jacobian_at,
     solve_window,
 )
+from inverse.gn_continuation import continuation_cutoffs, low_passed_observations
 from inverse.gn_parameters import windows_of
 from inverse.posterior import (
     at_bound,
@@ -45,15 +47,19 @@ __all__ = ["GNStep", "GNWindowRun", "gn_steps"]
 class GNStep:
     """One step of a windowed GN run.
 
-    label : journal part (``static-w0``, ``w0``, ``final``), as in ``identify_gn``.
-    stage : ``"static"`` (static data only), ``"all"`` (all data) or ``"joint"`` (the joint
-        posterior after several windows: one Jacobian over all parameters, no iteration).
-    spans : spans whose parameters the step frees.
+    label : journal part (``static-w0``, ``lowpass-2Hz-w0``, ``w0``, ``final``), as in
+        ``identify_gn``.
+    stage : ``"static"`` (static data only), ``"lowpass"`` (all data, the force records
+        low-passed at ``cutoff_hz``: frequency continuation), ``"all"`` (all data) or
+        ``"joint"`` (the joint posterior after several windows: one Jacobian over all
+        parameters, no iteration).
+    spans : spans whose parameters the step frees. cutoff_hz : Hz, of a ``"lowpass"`` step.
     """
 
     label: str
     stage: str
     spans: tuple[int, ...]
+    cutoff_hz: float | None = None
 
     @property
     def task_name(self) -> str:
@@ -63,6 +69,8 @@ class GNStep:
             return "joint-posterior"
         a, b = self.spans[0], self.spans[-1]
         name = f"window-{a:02d}" if a == b else f"window-{a:02d}-{b:02d}"
+        if self.stage == "lowpass":
+            return f"lowpass-{self.cutoff_hz:g}Hz-{name}"
         return f"static-{name}" if self.stage == "static" else name
 
 
@@ -74,6 +82,13 @@ def gn_steps(problem: GNProblem, cfg: GNConfig) -> list[GNStep]:
     has_static = any(not o.dynamic for o in obs.observations)
     if cfg.static_first and has_static and obs.dynamic:
         steps += [GNStep(f"static-w{k}", "static", w) for k, w in enumerate(plan)]
+    if cfg.pair_means_first and par.pairs and obs.dynamic:
+        raise UserError(
+            "config: gn.pair_means_first: not available in the windowed (flow) run; "
+            "use catenary identify without --flow, or set it to false"
+        )
+    for c in continuation_cutoffs(cfg.cutoffs, obs):
+        steps += [GNStep(f"lowpass-{c:g}Hz-w{k}", "lowpass", w, c) for k, w in enumerate(plan)]
     steps += [GNStep(f"w{k}", "all", w) for k, w in enumerate(plan)]
     if len(plan) > 1:
         steps.append(GNStep("final", "joint", tuple(sorted({s for w in plan for s in w}))))
@@ -153,6 +168,9 @@ class GNWindowRun:
         self.steps = gn_steps(gn.problem, self.cfg)
 
     def _problem_of(self, step: GNStep) -> GNProblem:
+        if step.stage == "lowpass":
+            obs = low_passed_observations(self.gn.problem.observations, step.cutoff_hz)
+            return GNProblem(self.gn.problem.parameters, obs)
         if step.stage != "static":
             return self.gn.problem
         static = [o for o in self.gn.problem.observations.observations if not o.dynamic]
@@ -176,7 +194,7 @@ class GNWindowRun:
             q_start = None if step.stage == "static" else self.nuisance
             theta_start = par.clip(self.theta)
             w = solve_window(problem, self.ev, step.spans, self.theta, q_start, self.cfg)
-            w.stage = step.stage
+            w.stage = f"lowpass-{step.cutoff_hz:g}Hz" if step.stage == "lowpass" else step.stage
             q_before = obs.initial_nuisance() if q_start is None else q_start
             r0 = self.ev.first_complete
             d0 = obs.predict(r0, q_before) - obs.observed
@@ -196,6 +214,7 @@ class GNWindowRun:
             self.windows.append(w)
             if step.stage == "all":
                 self.final_windows.append(w)
+            if step.stage in ("all", "lowpass"):
                 self.nuisance = w.nuisance
             self.theta = w.theta
         now = self.ev.counts.to_dict()
@@ -231,7 +250,7 @@ class GNWindowRun:
         problem = self.gn.problem
         par, obs = problem.parameters, problem.observations
         if len(self.final_windows) + (self.joint is not None) != len(
-            [s for s in self.steps if s.stage != "static"]
+            [s for s in self.steps if s.stage in ("all", "joint")]
         ):
             raise RuntimeError("GNWindowRun.result: not every step has run")
         last = self.windows[-1]

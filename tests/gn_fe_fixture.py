@@ -9,7 +9,14 @@ from pathlib import Path
 
 from tests.conftest import FE_F_MAX_HZ
 
-GN_FE_CONFIG = {"gn": {"window_size": 1, "max_iterations": 1, "max_swap_rounds": 0}}
+# orchestration tests: the FE stages of problem.gn.FE_GN_DEFAULTS (continuation, multistart,
+# polish) switched off to keep them short; tests/test_identify_gn_fe.py covers the method
+GN_FE_CONFIG = {
+    "gn": {
+        "window_size": 1, "max_iterations": 1, "max_swap_rounds": 0,
+        "cutoffs": [], "multistart_starts": 0, "polish_directions": 0,
+    }
+}  # fmt: skip
 GN_FE_STEPS = ["static-window-03", "static-window-04", "window-03", "window-04", "joint-posterior"]
 
 

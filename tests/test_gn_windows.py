@@ -16,6 +16,7 @@ from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.store import run_key
 from inverse.survey import Survey, SurveyObservation
+from problem.gn import gn_run_config
 from problem.gn_windows import GNStep, GNWindowRun, gn_steps
 from tests.support.gn_toys import (
     DT,
@@ -60,6 +61,9 @@ def test_steps_follow_identify_gn_and_are_named_by_span():
                                             "window-02", "joint-posterior"]  # fmt: skip
     assert [s.label for s in gn_steps(prob, GNConfig())] == ["static-w0", "w0"]
     assert GNStep("w0", "all", (3, 4)).task_name == "window-03-04"
+    steps = gn_steps(prob, GNConfig(window_size=1, cutoffs=[5.0]))
+    assert [s.label for s in steps][2:4] == ["lowpass-5Hz-w0", "lowpass-5Hz-w1"]
+    assert steps[2].task_name == "lowpass-5Hz-window-01"
     prob1, _ = _problem(survey=False)
     assert [s.label for s in gn_steps(prob1, GNConfig(window_size=1))] == ["w0", "w1", "final"]
 
@@ -70,7 +74,8 @@ def _run_all(run: GNWindowRun) -> list[dict]:
 
 def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     prob, (par, x, pts) = _problem()
-    cfg = GNConfig.from_dict(CFG["gn"])
+    cfg = gn_run_config(CFG)  # the FE defaults too: continuation stages, multistart, polish
+    assert cfg.cutoffs
     key = run_key(base="toy-key", config=cfg.to_dict())
     direct = identify_gn(prob, SerialEvaluator(CausalToy(par, x, survey_points=pts)), config=cfg,
                          journal_dir=tmp_path / "direct.gn-journal", key=key)  # fmt: skip
@@ -89,12 +94,15 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     for r in records[:-1]:
         assert r["after"]["chi2"] <= r["before"]["chi2"]
         assert r["changed"] and all(f"s{r['spans'][0]:02d}" in n for n in r["changed"])
-    w1 = records[3]
+    names = [r["name"] for r in records]
+    assert "lowpass-2Hz-window-01" in names and "lowpass-10Hz-window-02" in names
+    w1 = records[names.index("window-02")]
     assert w1["name"] == "window-02" and w1["before"]["chi2_per_nu"] > w1["after"]["chi2_per_nu"]
     assert len(w1["before"]["block_residual_rms"]) == len(prob.observations.blocks)
     assert sum(r["counts"]["simulations"] for r in records) == res.counts.simulations
     assert records[-1]["name"] == "joint-posterior"
-    assert records[-1]["counts"]["restarted_runs"] == len(par)  # one column per parameter
+    # one column per parameter (full runs: the FE defaults have no restart margin)
+    assert records[-1]["counts"]["full_runs"] >= len(par)
     assert toy.calls == res.counts.simulations + res.counts.static_solves
     # the journals are identify_gn's files: a direct run in the same folder replays everything
     again = CausalToy(par, x, survey_points=pts)
@@ -118,7 +126,8 @@ def test_a_failed_step_runs_again_from_its_journal(tmp_path):
     np.testing.assert_array_equal(theta_w0, run.windows[0].theta)  # state kept at the start
     run.ev.evaluator = SerialEvaluator(healthy := CausalToy(par, x))
     second = run.run_step(run.steps[1])
-    run.run_step(run.steps[2])
+    for step in run.steps[2:]:
+        run.run_step(step)
     # the journal holds the batches finished before the crash (a batch is journaled whole)
     replayed = second["counts"]["replayed"]
     assert 0 < replayed <= 60 - first["counts"]["simulations"]

@@ -54,7 +54,10 @@ def test_sets_rank_as_expected_and_the_top_survey_point_is_worth_what_a_refit_sa
 
     # refit: Gauss-Newton on the base data, then with the top-ranked point added
     cfg = tmp_path / "gn.toml"
-    cfg.write_text('[gn]\nrestart_per = "span"\nrestart_margin = 60.0\nmax_iterations = 8\n')
+    cfg.write_text(
+        '[gn]\nrestart_per = "span"\nrestart_margin = 60.0\nmax_iterations = 8\n'
+        "cutoffs = []\nmultistart_starts = 0\npolish_directions = 0\n"  # FE stages off
+    )
     survey = tmp_path / "ref.survey.csv"
     plus = tmp_path / "plus1.csv"
     row = (f"{float(ds.worth_x[0])!r},{ds.worth_wire.values[0]},{ds.worth_quantity.values[0]},"

@@ -31,7 +31,10 @@ def test_gn_on_two_ranks_equals_serial(tmp_path_factory):
     cfg = f"{base}/gn.toml"
     if comm.rank == 0:
         with open(cfg, "w") as f:
-            f.write('[gn]\nrestart_per = "span"\nrestart_margin = 60.0\nmax_iterations = 2\n')
+            f.write(
+                '[gn]\nrestart_per = "span"\nrestart_margin = 60.0\nmax_iterations = 2\n'
+                "cutoffs = []\nmultistart_starts = 0\npolish_directions = 0\n"  # FE stages off
+            )
     comm.barrier()
     argv = ["identify", "ca220-small", "--reference", ref, "--survey", f"{base}/ref.survey.csv"]
     argv += ["--algorithm", "GN", "--spans", "3:3", "--config", cfg, *common]

@@ -41,7 +41,10 @@ def records(tmp_path_factory):
 
 def _identify(d, common, refs, survey, label) -> xr.Dataset:
     cfg = d / "gn.toml"
-    cfg.write_text('[gn]\nrestart_per = "span"\nrestart_margin = 60.0\nmax_iterations = 4\n')
+    cfg.write_text(
+        '[gn]\nrestart_per = "span"\nrestart_margin = 60.0\nmax_iterations = 4\n'
+        "cutoffs = []\nmultistart_starts = 0\npolish_directions = 0\n"  # FE stages off
+    )
     out = d / f"gn-{label}.nc"
     argv = ["identify", "ca220-small", "--algorithm", "GN", "--spans", "3:3"]
     for r in refs:

@@ -50,7 +50,8 @@ def test_line_of_three_sections_with_one_failure_and_a_rerun(fe_reference, tmp_p
         )
         + f'[[section]]\nname = "s3"\ncase = "ca220-small"\nrecords = ["{refs["s3"]}"]\n'
         f'survey = "{tmp_path / "s3.survey.csv"}"\nalgorithm = "GN"\n'
-        "config = {gn = {window_size = 1, max_iterations = 1, max_swap_rounds = 0}}\n"
+        "config = {gn = {window_size = 1, max_iterations = 1, max_swap_rounds = 0, cutoffs = [], "
+        "multistart_starts = 0, polish_directions = 0}}\n"
     )
     out = tmp_path / "line.nc"
     argv = ["line", str(manifest), "--out", str(out), "--f-max", str(FE_F_MAX_HZ)]

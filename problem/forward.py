@@ -70,6 +70,7 @@ class CatenaryForward:
         self.restart = restart
         self.comm = MPI.COMM_SELF if comm is None else comm
         self._cache: OrderedDict[bytes, xr.Dataset] = OrderedDict()
+        self._incumbent_static: OrderedDict[bytes, StaticState] = OrderedDict()
         self._cache_size = cache_size
         self.survey_points = [tuple(p) for p in survey_points]
         case_kmh = setup.case.simulation.speed_kmh
@@ -84,10 +85,25 @@ class CatenaryForward:
     def full_theta(self, theta: np.ndarray) -> np.ndarray:
         return self.setup.layout_full.embed(self.layout, np.asarray(theta, float), self.base)
 
-    def static_state(self, theta_full: np.ndarray) -> StaticState:
-        """As-built static state; Newton always starts from the design, so the answer does not
-        depend on which evaluations this process ran before (MPI ranks = serial, bit for bit)."""
-        return self.setup.static_state(theta_full, self.comm)
+    def static_state(
+        self, theta_full: np.ndarray, incumbent_full: np.ndarray | None = None
+    ) -> StaticState:
+        """As-built static state. Newton starts from the design, or, for a candidate of an
+        incumbent, from the incumbent's static displacement (the incumbent's state itself
+        solved from the design and kept per incumbent): the answer never depends on which
+        evaluations this process ran before (MPI ranks = serial, bit for bit), and a candidate
+        a few millimetres from its incumbent needs about 4 Newton iterations instead of 10."""
+        if incumbent_full is None or np.array_equal(incumbent_full, theta_full):
+            return self.setup.static_state(theta_full, self.comm)
+        key = hashlib.sha256(np.ascontiguousarray(incumbent_full, dtype=float).tobytes()).digest()
+        start = self._incumbent_static.get(key)
+        if start is None:
+            start = self.setup.static_state(incumbent_full, self.comm)
+            self._incumbent_static[key] = start
+            while len(self._incumbent_static) > self._cache_size:
+                self._incumbent_static.popitem(last=False)
+        self._incumbent_static.move_to_end(key)
+        return self.setup.static_state(theta_full, self.comm, start=start)
 
     def run(
         self,
@@ -125,7 +141,7 @@ class CatenaryForward:
         key = self._key(incumbent_full, restart_x, float64, speed_kmh)
         base = self._cache.get(key)
         if base is None:
-            inc_static = self.static_state(incumbent_full)
+            inc_static = self.static_state(incumbent_full)  # from the design
             base = simulate(s.model, inc_static, s.basis, save_state_at=restart_x, **kw)
             self._cache[key] = base
             while len(self._cache) > self._cache_size:
@@ -163,7 +179,8 @@ class CatenaryForward:
         from the restart point is always correct, only slower)."""
         t0 = time.perf_counter()
         theta = self.full_theta(req.theta)
-        static = self.static_state(theta)
+        inc = None if req.incumbent is None else self.full_theta(req.incumbent)
+        static = self.static_state(theta, inc)
         obs = {}
         if self.survey_points:
             from problem.surveys import survey_values
@@ -173,7 +190,6 @@ class CatenaryForward:
             self.n_static += 1
             return ForwardResult(np.zeros(0), time.perf_counter() - t0, {"static": 1}, obs)
         n_restarts = self.n_restarts
-        inc = None if req.incumbent is None else self.full_theta(req.incumbent)
         f64 = bool(getattr(req, "jacobian", False))
         case_kmh = self.setup.case.simulation.speed_kmh
         force = np.zeros(0)

@@ -61,9 +61,15 @@ class ForwardSetup:
             return self.layout_full.zeros()
         return read_parameters(path, self.layout_full)
 
-    def static_state(self, theta_full: np.ndarray, comm) -> StaticState:
-        """As-built static state of a full-layout vector; Newton starts from the design."""
-        return solve_static(self.model, self.design, self.deviations(theta_full), comm)
+    def static_state(
+        self, theta_full: np.ndarray, comm, start: StaticState | None = None
+    ) -> StaticState:
+        """As-built static state of a full-layout vector. Full Newton starts from the design,
+        or from ``start``'s displacement (an incumbent's state, solved itself from the design:
+        the answer then depends only on the design, the deviations and ``start``, equal to the
+        design start within the Newton tolerance, ~1e-13 m)."""
+        u0 = None if start is None else start.u
+        return solve_static(self.model, self.design, self.deviations(theta_full), comm, u0=u0)
 
 
 def init_petsc(options: tuple[str, ...] | list[str], comm) -> None:

@@ -1,0 +1,38 @@
+"""The forward's candidate static solve starts from its incumbent's state (issue 11): the same
+equilibrium as the solve from the design, in fewer Newton iterations, whichever process runs it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from inverse.evaluator import EvalRequest
+from tests.conftest import fe_spec
+
+
+def _forward(fe_reference):
+    from problem.forward import make_forward
+    from problem.identification import build_problem
+
+    folder, cache, ref = fe_reference
+    problem = build_problem(fe_spec(cache, ref))
+    names = list(problem.layout.names)
+    spec = problem.forward_factory.kwargs["spec"]
+    return make_forward(spec, names), len(names)
+
+
+def test_candidate_static_from_the_incumbent_equals_the_solve_from_the_design(fe_reference):
+    fwd, n = _forward(fe_reference)
+    inc = np.zeros(n)
+    inc[::3] = 0.004  # m: an incumbent a few millimetres off the design
+    cand = inc.copy()
+    cand[1] += 0.002  # m: one dropper moved by 2 mm
+    inc_full, cand_full = fwd.full_theta(inc), fwd.full_theta(cand)
+    from_design = fwd.static_state(cand_full)
+    from_incumbent = fwd.static_state(cand_full, inc_full)
+    assert np.max(np.abs(from_design.u - fwd.static_state(inc_full).u)) > 1e-4  # m: it moves
+    assert np.max(np.abs(from_incumbent.u - from_design.u)) < 1e-9  # m
+    assert from_incumbent.report.iterations < from_design.report.iterations
+    # through the evaluator interface: the request's incumbent is used, the force agrees
+    a = fwd(EvalRequest(cand, incumbent=inc, restart_x=None))
+    b = fwd(EvalRequest(cand))
+    assert np.max(np.abs(a.force - b.force)) < 1e-6  # N

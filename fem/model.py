@@ -80,10 +80,12 @@ class Model:
         return r[r >= 0]
 
     def fingerprint(self) -> str:
-        """sha256 of the case and the element size (identifies the discretisation)."""
-        blob = json.dumps(
-            {"case": asdict(self.case), "h": self.element_size}, sort_keys=True, default=str
-        )
+        """sha256 of the case's values and the element size (identifies the discretisation).
+        The file the case was read from (``Case.source``) is left out: the same case read from
+        another checkout, or a copy of the file, keys the same cached basis."""
+        case = asdict(self.case)
+        case.pop("source", None)
+        blob = json.dumps({"case": case, "h": self.element_size}, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()
 
 

@@ -647,3 +647,20 @@ def test_table_list_is_complete():
         "pantograph",
         "simulation",
     ]
+
+
+def test_fingerprint_ignores_where_the_case_file_lives(tmp_path):
+    """A copy of a case file elsewhere (another checkout) keys the same cached basis; a changed
+    value does not."""
+    from fem.model import discretize
+
+    text = resources.files("fem.cases").joinpath("ca220-small.toml").read_bytes()
+    here = parse_case(text, file="a.toml", source=str(tmp_path / "a" / "ca220-small.toml"))
+    there = parse_case(text, file="b.toml", source="/elsewhere/ca220-small.toml")
+    assert here.source != there.source
+    assert discretize(here).fingerprint() == discretize(there).fingerprint()
+    m = here.pantograph.mass
+    heavier = dataclasses.replace(
+        here, pantograph=dataclasses.replace(here.pantograph, mass=(m[0] * 1.1, *m[1:]))
+    )
+    assert discretize(heavier).fingerprint() != discretize(here).fingerprint()

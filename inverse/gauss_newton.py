@@ -60,6 +60,7 @@ __all__ = [
     "GNProblem",
     "GNResult",
     "WindowResult",
+    "gn_result",
     "identify_gn",
     "jacobian_at",
     "solve_window",
@@ -801,25 +802,48 @@ def identify_gn(
         residual_w, objective = s.residual_w, s.objective
         difference = obs.predict(s.result, s.nuisance) - obs.observed
     free = last.free if len(final_windows) == 1 else np.arange(len(par))
+    return gn_result(
+        problem, cfg, theta, q, windows, (J, residual_w, difference, cov_free, objective, free),
+        ev.counts, last.stop_reason,
+    )  # fmt: skip
+
+
+def gn_result(
+    problem: GNProblem,
+    cfg: GNConfig,
+    theta: np.ndarray,
+    nuisance: np.ndarray,
+    windows: list[WindowResult],
+    at_solution: tuple,
+    counts: EvaluationCounts,
+    stop_reason: str,
+) -> GNResult:
+    """The :class:`GNResult` of a finished run (``identify_gn``, or its steps run one by one).
+
+    at_solution : ``(J_w, residual_w, difference, covariance of the free variables, objective,
+    free parameter indices)`` of the last window, or of the joint posterior after several.
+    Parameters outside the free set (a single window narrower than the sector) are not
+    estimated: their posterior is their prior.
+    """
+    J, residual_w, difference, cov_free, objective, free = at_solution
+    par, obs = problem.parameters, problem.observations
     n_par, n_q = len(par), obs.n_nuisance
     _, qs, qlo, qhi = _nuisance_prior(obs)
     prior_std = np.concatenate([par.prior_std, qs])
-    # parameters outside the window (only with a single window narrower than the sector):
-    # not estimated, so their posterior is their prior
     cov = np.diag(prior_std**2)
     idx = np.concatenate([free, n_par + np.arange(n_q)])
     cov[np.ix_(idx, idx)] = cov_free
     fit = block_fit(J, residual_w, difference, cov_free, obs.block_slices)
     weak = weakest_directions(cov[:n_par, :n_par], par.prior_std, cfg.n_weak_directions)
     bounds = at_bound(
-        np.concatenate([theta, q]),
+        np.concatenate([theta, nuisance]),
         np.concatenate([par.lower, qlo]),
         np.concatenate([par.upper, qhi]),
     )
     return GNResult(
         tuple(par.names) + tuple(n.name for n in obs.nuisances),
         theta,
-        q,
+        nuisance,
         cov,
         prior_std,
         identifiability(cov, prior_std),
@@ -829,7 +853,7 @@ def identify_gn(
         tuple(b.units for b in obs.blocks),
         bounds,
         windows,
-        ev.counts,
+        counts,
         objective,
-        last.stop_reason,
+        stop_reason,
     )

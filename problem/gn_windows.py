@@ -24,17 +24,15 @@ from inverse.gauss_newton import (
     GNProblem,
     GNResult,
     WindowResult,
+    gn_result,
     jacobian_at,
     solve_window,
 )
 from inverse.gn_continuation import continuation_cutoffs, low_passed_observations
 from inverse.gn_parameters import windows_of
 from inverse.posterior import (
-    at_bound,
     block_fit,
-    identifiability,
     laplace_covariance,
-    weakest_directions,
 )
 from inverse.replay import EvaluationCounts, ReplayingEvaluator
 from inverse.residuals import ObservationSet
@@ -248,7 +246,7 @@ class GNWindowRun:
     def result(self) -> GNResult:
         """The :class:`~inverse.gauss_newton.GNResult` of the finished steps (as identify_gn)."""
         problem = self.gn.problem
-        par, obs = problem.parameters, problem.observations
+        par = problem.parameters
         if len(self.final_windows) + (self.joint is not None) != len(
             [s for s in self.steps if s.stage in ("all", "joint")]
         ):
@@ -261,37 +259,12 @@ class GNWindowRun:
             j = self.joint
             J, residual_w, difference = j["jacobian_w"], j["residual_w"], j["difference"]
             cov_free, objective, free = j["covariance"], j["objective"], np.arange(len(par))
-        n_par, n_q = len(par), obs.n_nuisance
-        _, qs, qlo, qhi = _nuisance_prior(obs)
-        prior_std = np.concatenate([par.prior_std, qs])
-        cov = np.diag(prior_std**2)
-        idx = np.concatenate([free, n_par + np.arange(n_q)])
-        cov[np.ix_(idx, idx)] = cov_free
-        fit = block_fit(J, residual_w, difference, cov_free, obs.block_slices)
-        weak = weakest_directions(cov[:n_par, :n_par], par.prior_std, self.cfg.n_weak_directions)
-        bounds = at_bound(
-            np.concatenate([self.theta, self.nuisance]),
-            np.concatenate([par.lower, qlo]),
-            np.concatenate([par.upper, qhi]),
-        )
         c = self.ev.counts
-        return GNResult(
-            tuple(par.names) + tuple(n.name for n in obs.nuisances),
-            self.theta,
-            self.nuisance,
-            cov,
-            prior_std,
-            identifiability(cov, prior_std),
-            weak,
-            fit,
-            tuple(b.name for b in obs.blocks),
-            tuple(b.units for b in obs.blocks),
-            bounds,
-            list(self.windows),
-            EvaluationCounts(c.full_runs, c.restarted_runs, c.static_solves, c.replayed),
-            objective,
-            last.stop_reason,
-        )
+        counts = EvaluationCounts(c.full_runs, c.restarted_runs, c.static_solves, c.replayed)
+        return gn_result(
+            problem, self.cfg, self.theta, self.nuisance, list(self.windows),
+            (J, residual_w, difference, cov_free, objective, free), counts, last.stop_reason,
+        )  # fmt: skip
 
     def finish(self) -> GNResult:
         """Write ``identify.nc`` (as :func:`problem.gn.run_gn`) and return the result."""

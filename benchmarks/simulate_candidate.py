@@ -9,9 +9,10 @@ system + time loop + filter + dataset) with the time loop separately, and the re
 the force on the grid). The incumbent's own run (once per incumbent) is printed apart.
 
 Usage: python benchmarks/simulate_candidate.py [--case ca220] [--n-modes 12000] [--repeat 3]
-       [--from-incumbent]  (the candidate's static solve: full Newton from the incumbent's
-                            displacement, ``solve_static(..., u0=incumbent.u)``, instead of
-                            the forward's Newton from the design)
+       [--from-design]     (the candidate's static solve: Newton from the design, instead of
+                            the forward's full Newton from the incumbent's displacement)
+       [--stop-spans K]    (the candidate's run stops K spans after the restart mast:
+                            ``EvalRequest.stop_x``; samples after it are NaN)
        [--profile]         (cProfile of the last candidate, top 25 by cumulative time)
 
 Needs the basis in the cache (``$CATENARY_CACHE_DIR`` or ``~/.cache/catenary``).
@@ -35,14 +36,14 @@ def main() -> None:
     ap.add_argument("--n-modes", type=int, default=12000)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--profile", action="store_true")
-    ap.add_argument("--from-incumbent", action="store_true")
+    ap.add_argument("--from-design", action="store_true")
+    ap.add_argument("--stop-spans", type=int, default=None)
     args = ap.parse_args()
 
     import numpy as np
     from mpi4py import MPI
 
     import fem.dynamics as dyn
-    from fem.static import solve_static
     from inverse.evaluator import EvalRequest
     from problem.forward import CatenaryForward, sample_grid
     from problem.parameters import as_built_reference
@@ -67,15 +68,12 @@ def main() -> None:
     last = {}
     real_static, real_simulate = fwd.static_state, dyn.simulate
 
-    inc_static = real_static(incumbent)
-
-    def timed_static(theta):
+    def timed_static(theta, incumbent_full=None):
         t = time.perf_counter()
         try:
-            if args.from_incumbent and not np.array_equal(theta, incumbent):
-                dev = setup.deviations(theta)
-                return solve_static(setup.model, setup.design, dev, fwd.comm, u0=inc_static.u)
-            return real_static(theta)
+            if args.from_design:
+                return real_static(theta)
+            return real_static(theta, incumbent_full)
         finally:
             timers["static"] += time.perf_counter() - t
 
@@ -90,11 +88,15 @@ def main() -> None:
     print(
         "candidate static solve: "
         + (
-            "full Newton from the incumbent's u"
-            if args.from_incumbent
-            else "Newton from the design (the forward today)"
+            "Newton from the design"
+            if args.from_design
+            else "full Newton from the incumbent's u (the forward's default)"
         )
     )
+    stop_x = None
+    if args.stop_spans is not None:
+        stop_x = float(setup.case.mast_x[9 + args.stop_spans])
+        print(f"the candidate's run stops at x = {stop_x:.1f} m ({args.stop_spans} spans on)")
     fwd.static_state = timed_static
     dyn.simulate = timed_simulate
     t = time.perf_counter()
@@ -103,7 +105,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     for k in range(args.repeat):
         theta = inc_theta + rng.uniform(-0.006, 0.006, len(sub))
-        req = EvalRequest(theta=theta, restart_x=restart_x, incumbent=inc_theta)
+        req = EvalRequest(theta=theta, restart_x=restart_x, incumbent=inc_theta, stop_x=stop_x)
         for key in timers:
             timers[key] = 0.0
         prof = None
@@ -126,7 +128,7 @@ def main() -> None:
             f"{1e6 * loop / n_steps:.0f} us, the rest of simulate "
             f"{timers['simulate'] - loop:.3f} s) + other {wall - sum(timers.values()):.3f} s; "
             f"restarted {res.info['restarted']}, {res.force.size} force samples, "
-            f"mean {float(np.mean(res.force)):.2f} N"
+            f"mean {float(np.nanmean(res.force)):.2f} N"
         )
         if prof is not None:
             import pstats

@@ -114,12 +114,15 @@ class CatenaryForward:
         float64: bool = False,
         static: StaticState | None = None,
         speed_kmh: float | None = None,
+        x_end: float | None = None,
     ) -> xr.Dataset:
         """Simulate the catenary of ``theta_full`` (at ``speed_kmh``, default the case's).
 
         With ``restart_x`` and the incumbent the candidate modifies, the run restarts from the
         incumbent's state saved at ``restart_x`` (computed once per incumbent and cached, on
         every process that needs it), so the result is the same whichever process runs it.
+        ``x_end`` (m): the candidate's run stops there (the incumbent's run, saved for restarts,
+        always runs to the end).
         """
         from fem.dynamics import simulate
 
@@ -137,7 +140,7 @@ class CatenaryForward:
             or incumbent_full is None
             or restart_x <= x_start + 1.0
         ):
-            return simulate(s.model, static, s.basis, **kw)
+            return simulate(s.model, static, s.basis, x_end=x_end, **kw)
         key = self._key(incumbent_full, restart_x, float64, speed_kmh)
         base = self._cache.get(key)
         if base is None:
@@ -148,7 +151,14 @@ class CatenaryForward:
                 self._cache.popitem(last=False)
         self._cache.move_to_end(key)
         self.n_restarts += 1
-        return simulate(s.model, static, s.basis, state=base, history=base, **kw)
+        return simulate(s.model, static, s.basis, state=base, history=base, x_end=x_end, **kw)
+
+    def _stop_end(self, stop_x: float | None) -> float | None:
+        """m: where a run asked to stop at ``stop_x`` ends (None: at the normal end)."""
+        if stop_x is None:
+            return None
+        end = stop_x + STOP_GUARD_M
+        return end if end < float(self.x_grid[-1]) - 1.0 else None
 
     def _key(
         self, incumbent_full: np.ndarray, restart_x: float, float64: bool, speed_kmh=None
@@ -175,8 +185,10 @@ class CatenaryForward:
     def __call__(self, req: EvalRequest) -> ForwardResult:
         """Static solve, survey values, and (unless ``req.static_only``) the dynamics.
 
-        ``req.jacobian`` runs the float64 modal algebra; ``req.stop_x`` is not used (a full run
-        from the restart point is always correct, only slower)."""
+        ``req.jacobian`` runs the float64 modal algebra. With ``req.stop_x`` the run stops
+        :data:`STOP_GUARD_M` past it (the 20 Hz filter's edge transient stays behind the guard)
+        and every sample at or after ``stop_x`` is NaN (the caller takes them from the
+        incumbent): a candidate whose effect has decayed a few spans on costs only those spans."""
         t0 = time.perf_counter()
         theta = self.full_theta(req.theta)
         inc = None if req.incumbent is None else self.full_theta(req.incumbent)
@@ -194,18 +206,23 @@ class CatenaryForward:
         case_kmh = self.setup.case.simulation.speed_kmh
         force = np.zeros(0)
         sim_wall = 0.0
+        x_end = self._stop_end(req.stop_x)
         for v in self.speeds_kmh:
             at_case = force_key(v, case_kmh) == "force"
             ds = self.run(theta, req.restart_x, inc, float64=f64, static=static,
-                          speed_kmh=None if at_case else v)  # fmt: skip
+                          speed_kmh=None if at_case else v, x_end=x_end)  # fmt: skip
             self.n_simulations += 1
             sim_wall += float(ds.attrs.get("wall_time_s", 0.0))
             grid = self.x_grid if at_case else self.grids[v]
+            f, h = self.force(ds, grid), self.contact_height(ds, grid)
+            if x_end is not None:
+                f[grid >= req.stop_x] = np.nan
+                h[grid >= req.stop_x] = np.nan
             if at_case:
-                force = self.force(ds, grid)
+                force = f
             else:
-                obs[force_key(v, case_kmh)] = self.force(ds, grid)
-            obs[height_key(v, case_kmh)] = self.contact_height(ds, grid)
+                obs[force_key(v, case_kmh)] = f
+            obs[height_key(v, case_kmh)] = h
         info = {
             "restarted": int(self.n_restarts > n_restarts),
             "sim_wall_s": sim_wall,
@@ -218,6 +235,8 @@ def sample_grid(setup: ForwardSetup) -> np.ndarray:
     """x of the simulation's samples from the contact start to the sector end + 5 m (m)."""
     return time_grid(setup.case).x
 
+
+STOP_GUARD_M = 20.0  # m run past a request's stop_x: the filter's edge transient stays behind
 
 SPEED_TOLERANCE_KMH = 0.5  # km/h: a record within this of a speed is simulated at it
 

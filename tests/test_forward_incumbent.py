@@ -36,3 +36,20 @@ def test_candidate_static_from_the_incumbent_equals_the_solve_from_the_design(fe
     a = fwd(EvalRequest(cand, incumbent=inc, restart_x=None))
     b = fwd(EvalRequest(cand))
     assert np.max(np.abs(a.force - b.force)) < 1e-6  # N
+
+
+def test_a_run_asked_to_stop_equals_the_whole_run_before_it(fe_reference):
+    """``stop_x``: the candidate's run ends a guard past it, NaN from it on; before it the
+    filtered force is the whole run's (the filter's edge transient stays in the guard)."""
+    fwd, n = _forward(fe_reference)
+    inc = np.zeros(n)
+    cand = inc.copy()
+    cand[2] += 0.002  # m
+    x = fwd.x_grid
+    restart, stop = float(x[0] + 0.3 * (x[-1] - x[0])), float(x[0] + 0.6 * (x[-1] - x[0]))
+    whole = fwd(EvalRequest(cand, restart_x=restart, incumbent=inc))
+    short = fwd(EvalRequest(cand, restart_x=restart, incumbent=inc, stop_x=stop))
+    before, after = x < stop, x >= stop
+    assert np.all(np.isnan(short.force[after])) and not np.any(np.isnan(short.force[before]))
+    diff = np.max(np.abs(short.force[before] - whole.force[before]))
+    assert diff < 1e-6  # N (3.3e-7 N measured with the 20 m guard)

@@ -14,15 +14,16 @@ from prefect import flow
 from prefect.artifacts import create_markdown_artifact
 
 from flows.identify import identify_flow
-from flows.line_run import run_line
+from flows.line_run import IN_PROCESS_COMPUTE, run_line
 
 __all__ = ["deployment_runner", "identify_line_flow"]
 
 
 def _subflow_runner(name: str, spec: dict, config: dict, out: str) -> dict:
-    return identify_flow.with_options(flow_run_name=f"section-{name}")(
-        spec=spec, config=config, out=out
-    )
+    with IN_PROCESS_COMPUTE:  # sections of one process compute one at a time (thread safety)
+        return identify_flow.with_options(flow_run_name=f"section-{name}")(
+            spec=spec, config=config, out=out
+        )
 
 
 def deployment_runner(deployment: str, job_variables: dict | None = None):
@@ -61,7 +62,8 @@ def identify_line_flow(
     max_concurrent : sections run at once. 1: one after the other in the flow's thread, so
         each section's batches and modal basis use the flow's MPI ranks; > 1: threads of this
         flow run, each section serial on rank 0 (on a cluster, give each section its own
-        deployment run instead). forward_options : ``n_modes``, ``f_max``,
+        deployment run instead: in one process the sections' computations take turns, as
+        PETSc and SLEPc are not thread-safe). forward_options : ``n_modes``, ``f_max``,
         ``element_size``, ``cache_dir`` for every section's forward model.
     section_deployment : ``"identify/<deployment>"``: run each section as a run of this
         deployment (e.g. on the Slurm pool: one job per section) instead of a subflow;

@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextvars
 import json
 import os
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -187,8 +188,20 @@ def _assemble(line: LineManifest, root: Path, status: dict[str, str]):
     return ds, summary
 
 
+# PETSc, SLEPc and the numba kernels' caches are not thread-safe: sections computed in this
+# process (the direct and the subflow runners) take this lock, so threads of one process
+# overlap only in waiting and bookkeeping; concurrency comes from processes or jobs
+# (section deployments). A segmentation fault of two concurrent in-process sections was seen.
+IN_PROCESS_COMPUTE = threading.Lock()
+
+
 def direct_runner(name: str, spec: dict, config: dict, out: str) -> dict:
     """Identify one section in this process (no Prefect): the ``catenary line`` runner."""
+    with IN_PROCESS_COMPUTE:
+        return _direct_section(spec, config, out)
+
+
+def _direct_section(spec: dict, config: dict, out: str) -> dict:
     from inverse.evaluator import SerialEvaluator
     from problem.identification import build_problem, identify_problem
 

@@ -32,7 +32,13 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["ArrayDigest", "open_checked_npy", "write_checked_npy"]
+__all__ = [
+    "ArrayDigest",
+    "arrays_sha256",
+    "open_checked_npy",
+    "save_npz_atomic",
+    "write_checked_npy",
+]
 
 BLOCK_BYTES = 4 << 20  # bytes per digest block
 N_SAMPLE = 6  # random blocks checked per load, besides the first and the last
@@ -193,3 +199,27 @@ def open_checked_npy(
                 if hashlib.sha256(chunk).hexdigest() != digest.block_sha256[i]:
                     raise ValueError(f"{path}: checksum mismatch in block {i} (corrupt)")
     return np.load(path, mmap_mode="r")
+
+
+def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
+    """sha256 of named arrays (names, dtypes, shapes and bytes, in name order)."""
+    h = hashlib.sha256()
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def save_npz_atomic(path: Path, meta: list[str], arrays: dict[str, np.ndarray]) -> Path:
+    """Write ``arrays`` and the string vector ``meta`` to the ``.npz`` file ``path`` atomically
+    (temporary file in the same folder, then rename). One process."""
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, meta=np.array(meta), **arrays)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path

@@ -21,11 +21,12 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
+
+from fem.array_file import arrays_sha256, save_npz_atomic
 
 __all__ = ["DESIGN_FORMAT", "design_path", "read_design", "save_design"]
 
@@ -44,15 +45,6 @@ def design_path(cache_dir: str | os.PathLike, model) -> Path:
     return Path(cache_dir) / f"design-{design_key(model)[:40]}.npz"
 
 
-def _sha256(arrays: dict[str, np.ndarray]) -> str:
-    h = hashlib.sha256()
-    for name in sorted(arrays):
-        a = np.ascontiguousarray(arrays[name])
-        h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
 def save_design(path: str | os.PathLike, model, design) -> Path:
     """Write ``design`` (a :class:`fem.static.Design` of ``model``) to ``path`` atomically.
     One process."""
@@ -66,16 +58,8 @@ def save_design(path: str | os.PathLike, model, design) -> Path:
         "history": np.asarray(rep.history, dtype=np.float64),
         "report": np.array([rep.iterations, rep.residual_norm, rep.factorisations], np.float64),
     }
-    meta = np.array([DESIGN_FORMAT, design_key(model), design.provenance, _sha256(arrays)])
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, meta=meta, **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    meta = [DESIGN_FORMAT, design_key(model), design.provenance, arrays_sha256(arrays)]
+    return save_npz_atomic(path, meta, arrays)
 
 
 def read_design(path: str | os.PathLike, model) -> dict:
@@ -99,7 +83,7 @@ def read_design(path: str | os.PathLike, model) -> dict:
         raise ValueError(f"{path}: format {meta[:1]}, expected {DESIGN_FORMAT!r}")
     if meta[1] != design_key(model):
         raise ValueError(f"{path}: stale (key {meta[1][:16]}..., another model)")
-    if meta[3] != _sha256(arrays) or any(k not in arrays for k in (*_FIELDS, "report")):
+    if meta[3] != arrays_sha256(arrays) or any(k not in arrays for k in (*_FIELDS, "report")):
         raise ValueError(f"{path}: checksum mismatch (corrupt)")
     if arrays["u"].shape != (model.n_dof,) or arrays["dropper_length"].shape != (
         model.mesh.n_droppers,

@@ -20,9 +20,7 @@ truncated or corrupt file is detected (ValueError) and recomputed by the caller.
 
 from __future__ import annotations
 
-import hashlib
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
+from fem.array_file import arrays_sha256, save_npz_atomic
 from fem.errors import UserError
 
 __all__ = [
@@ -300,15 +299,6 @@ _RF_FIELDS = ("node_x", "ptr", "nbr", "block")
 _RFD_FIELDS = ("dd", "dc_lo", "dc")
 
 
-def _arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
-    h = hashlib.sha256()
-    for name in sorted(arrays):
-        a = np.ascontiguousarray(arrays[name])
-        h.update(f"{name}:{a.dtype.str}:{a.shape}".encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
 def save_residual_flexibility(
     path: str | os.PathLike,
     rf: ResidualFlexibility,
@@ -321,16 +311,7 @@ def save_residual_flexibility(
     arrays = {f"rf_{k}": getattr(rf, k) for k in _RF_FIELDS}
     arrays |= {f"rfd_{k}": getattr(rfd, k) for k in _RFD_FIELDS}
     arrays["scalars"] = np.array([rf.band, rf.n_modes, rfd.band], dtype=np.float64)
-    meta = {"format": RF_FORMAT, "key": key, "sha256": _arrays_sha256(arrays)}
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, meta=np.array([meta["format"], meta["key"], meta["sha256"]]), **arrays)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return save_npz_atomic(path, [RF_FORMAT, key, arrays_sha256(arrays)], arrays)
 
 
 def load_residual_flexibility(
@@ -348,7 +329,7 @@ def load_residual_flexibility(
         raise ValueError(f"{path}: format {meta[0]!r}, expected {RF_FORMAT!r}")
     if meta[1] != key:
         raise ValueError(f"{path}: stale (key {meta[1][:16]}..., expected {key[:16]}...)")
-    if meta[2] != _arrays_sha256(arrays):
+    if meta[2] != arrays_sha256(arrays):
         raise ValueError(f"{path}: checksum mismatch (corrupt)")
     band, n_modes, dband = arrays["scalars"]
     rf = ResidualFlexibility(

@@ -14,28 +14,13 @@ import xarray as xr
 
 from catenary.cli import main
 from tests.conftest import FE_F_MAX_HZ
-from tests.test_line_run import CONFIG
+from tests.test_line_run import two_a4_sections
 from tests.test_prefect_crash import BIN, Server
 
 
 @pytest.mark.slow
 def test_sections_as_deployment_runs_equal_the_direct_line(fe_reference, tmp_path):
-    _, cache, ref3 = fe_reference
-    ref4 = tmp_path / "s2.nc"
-    argv = ["synth", "ca220-small", "--seed", "4", "--dropper-spans", "3:3"]
-    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(ref4)]
-    assert main(argv) == 0
-    (tmp_path / "a4.toml").write_text(CONFIG)
-    manifest = tmp_path / "line.toml"
-    manifest.write_text(
-        '[line]\nname = "deployed line"\noverlap_spans = 1\n'
-        + "".join(
-            f'[[section]]\nname = "{n}"\ncase = "ca220-small"\nrecords = ["{r}"]\n'
-            'algorithm = "A4"\nconfig = "a4.toml"\n'
-            for n, r in (("s1", ref3), ("s2", ref4))
-        )
-    )
-    opts = {"f_max": FE_F_MAX_HZ, "cache_dir": str(cache)}
+    manifest, opts = two_a4_sections(fe_reference, tmp_path, "deployed line")
     srv = Server(tmp_path)
     try:
         srv.start_server()
@@ -71,7 +56,7 @@ def test_sections_as_deployment_runs_equal_the_direct_line(fe_reference, tmp_pat
         srv.close()
     direct = tmp_path / "direct.nc"
     argv = ["line", str(manifest), "--out", str(direct), "--f-max", str(FE_F_MAX_HZ)]
-    assert main([*argv, "--cache-dir", str(cache)]) == 0
+    assert main([*argv, "--cache-dir", opts["cache_dir"]]) == 0
     with xr.open_dataset(out) as a, xr.open_dataset(direct) as b:
         assert list(a.section_status.values) == ["finished", "finished"]
         assert list(a.parameter.values) == list(b.parameter.values)

@@ -12,7 +12,7 @@ import xarray as xr
 
 from catenary.cli import main
 from tests.conftest import FE_F_MAX_HZ
-from tests.test_line_run import CONFIG
+from tests.test_line_run import two_a4_sections
 
 
 @pytest.fixture(scope="module")
@@ -41,22 +41,7 @@ def test_line_flow_runs_sections_as_concurrent_subflows(harness, fe_reference, t
 
     from flows.identify_line import identify_line_flow
 
-    _, cache, ref3 = fe_reference
-    ref4 = tmp_path / "s2.nc"
-    argv = ["synth", "ca220-small", "--seed", "4", "--dropper-spans", "3:3"]
-    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(ref4)]
-    assert main(argv) == 0
-    (tmp_path / "a4.toml").write_text(CONFIG)
-    manifest = tmp_path / "line.toml"
-    manifest.write_text(
-        '[line]\nname = "flow line"\noverlap_spans = 1\n'
-        + "".join(
-            f'[[section]]\nname = "{n}"\ncase = "ca220-small"\nrecords = ["{r}"]\n'
-            'algorithm = "A4"\nconfig = "a4.toml"\n'
-            for n, r in (("s1", ref3), ("s2", ref4))
-        )
-    )
-    opts = {"f_max": FE_F_MAX_HZ, "cache_dir": str(cache)}
+    manifest, opts = two_a4_sections(fe_reference, tmp_path, "flow line")
     out = tmp_path / "line.nc"
     state = identify_line_flow(manifest=str(manifest), out=str(out), max_concurrent=2,
                                forward_options=opts, return_state=True)  # fmt: skip
@@ -74,7 +59,7 @@ def test_line_flow_runs_sections_as_concurrent_subflows(harness, fe_reference, t
         assert "| s1 | finished |" in art.data and "| s2 | finished |" in art.data
     direct = tmp_path / "direct.nc"
     argv = ["line", str(manifest), "--out", str(direct), "--f-max", str(FE_F_MAX_HZ)]
-    assert main([*argv, "--cache-dir", str(cache)]) == 0
+    assert main([*argv, "--cache-dir", opts["cache_dir"]]) == 0
     with xr.open_dataset(out) as a, xr.open_dataset(direct) as b:
         assert list(a.parameter.values) == list(b.parameter.values)
         np.testing.assert_array_equal(a.estimate.values, b.estimate.values)

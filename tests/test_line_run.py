@@ -21,6 +21,27 @@ CONFIG = (
 )
 
 
+def two_a4_sections(fe_reference, tmp_path, line_name: str):
+    """(manifest, forward options) of a two-section ca220-small line (A4): the reference of
+    ``fe_reference`` (seed 3) and a second synthetic record (seed 4), span 3's droppers."""
+    _, cache, ref3 = fe_reference
+    ref4 = tmp_path / "s2.nc"
+    argv = ["synth", "ca220-small", "--seed", "4", "--dropper-spans", "3:3"]
+    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(ref4)]
+    assert main(argv) == 0
+    (tmp_path / "a4.toml").write_text(CONFIG)
+    manifest = tmp_path / "line.toml"
+    manifest.write_text(
+        f'[line]\nname = "{line_name}"\noverlap_spans = 1\n'
+        + "".join(
+            f'[[section]]\nname = "{n}"\ncase = "ca220-small"\nrecords = ["{r}"]\n'
+            'algorithm = "A4"\nconfig = "a4.toml"\n'
+            for n, r in (("s1", ref3), ("s2", ref4))
+        )
+    )
+    return manifest, {"f_max": FE_F_MAX_HZ, "cache_dir": str(cache)}
+
+
 @pytest.mark.slow
 def test_line_of_three_sections_with_one_failure_and_a_rerun(fe_reference, tmp_path):
     _, cache, ref3 = fe_reference

@@ -191,7 +191,8 @@ def build_gn(
     setup = shared_setup(spec.forward)
     case = setup.case
     sim = case.simulation
-    layout = identification_layout(case, "A4", spec.spans)  # droppers of the sector
+    brackets = spec.parameters == "all"  # else the droppers of the sector
+    layout = identification_layout(case, "A1" if brackets else "A4", spec.spans)
     grid = sample_grid(setup)
     a0, a1 = sim.analysis_masts
     sector = (float(case.mast_x[a0 - 1]), float(case.mast_x[a1 - 1]))

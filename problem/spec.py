@@ -130,18 +130,25 @@ class ForwardSpec:
         return cls.from_dict(json.loads(text))
 
 
+PARAMETER_SETS = ("droppers", "all")
+
+
 @dataclass(frozen=True)
 class IdentificationSpec:
     """An identification problem: the forward, the observations and what is identified.
 
     algorithm : 'A1'..'A5' (the paper's BO schedules).
     spans : (first, last) spans whose parameters are identified; None = the case's sector.
+    parameters : GN only: ``droppers`` (the default) or ``all`` (droppers and the three mast
+        parameters H_mw, H_sa, Y_sa of the masts of those spans). None = the algorithm's own
+        set (A4/A5 droppers; A1-A3 droppers and masts; GN droppers).
     """
 
     forward: ForwardSpec
     observations: tuple[Observation, ...] = field(default_factory=tuple)
     algorithm: str = "A4"
     spans: tuple[int, int] | None = None
+    parameters: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "forward", ForwardSpec.from_dict(self.forward))
@@ -158,6 +165,15 @@ class IdentificationSpec:
             if a > b:
                 raise UserError(f"--spans: FIRST must be <= LAST, got {a}:{b}")
             object.__setattr__(self, "spans", (a, b))
+        if self.parameters is not None:
+            if self.parameters not in PARAMETER_SETS:
+                allowed = ", ".join(PARAMETER_SETS)
+                raise UserError(f"--parameters: must be one of {allowed}, got {self.parameters!r}")
+            if self.algorithm != "GN":
+                raise UserError(
+                    f"--parameters: only for --algorithm GN (the paper's {self.algorithm} "
+                    "identifies its own parameter set)"
+                )
 
     @property
     def records(self) -> tuple[Observation, ...]:
@@ -170,6 +186,8 @@ class IdentificationSpec:
             "observations": [asdict(o) for o in self.observations],
             "algorithm": self.algorithm,
             "spans": None if self.spans is None else list(self.spans),
+            # only when set: the specs (and run keys) of earlier runs stay as they were
+            **({"parameters": self.parameters} if self.parameters is not None else {}),
         }
 
     @classmethod

@@ -39,6 +39,10 @@ def add_parser(sub) -> None:
     s.add_argument("--seed", type=int, default=None, help="BO seed")
     s.add_argument("--config", default=None, help="TOML with [bo] and [schedule] settings")
     s.add_argument("--spans", default=None, help="FIRST:LAST spans to identify (case default)")
+    s.add_argument(
+        "--parameters", default=None, choices=("droppers", "all"),
+        help="GN: droppers (default) or all (droppers and H_mw, H_sa, Y_sa of the spans' masts)",
+    )  # fmt: skip
     s.add_argument("--speed", type=float, default=None, help="km/h of a record without one")
     s.add_argument("--no-restart", action="store_true", help="always simulate from the start")
     s.add_argument("--mpi", action="store_true", help="evaluate BO batches on the MPI ranks")
@@ -59,6 +63,7 @@ def identification_spec(args) -> IdentificationSpec:
         observations=tuple(obs),
         algorithm=args.algorithm,
         spans=parse_range(args.spans),
+        parameters=args.parameters,
     )
 
 

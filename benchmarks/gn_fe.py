@@ -104,7 +104,7 @@ def _figures(res, gn, truth=None) -> dict:
     ok = (res.identifiability[:n] >= 0.5) & ~res.at_bound[:n]
     pm = np.array([0.5 * (err[i] + err[j]) for i, j in par.pairs])
     chi = {b: float(c) for b, c in zip(res.block_names, res.fit.chi2_per_nu, strict=True)}
-    return {
+    out = {
         "rms_error_mm": 1e3 * float(np.sqrt(np.mean(err**2))),
         "pair_mean_error_mm": 1e3 * float(np.sqrt(np.mean(pm**2))) if pm.size else float("nan"),
         "mean_std_mm": 1e3 * float(np.mean(std)),
@@ -122,6 +122,16 @@ def _figures(res, gn, truth=None) -> dict:
         "mahalanobis": float(err @ np.linalg.solve(res.covariance[:n, :n], err)),
         "n": n,
     }
+    cv = res.curvature
+    if cv is not None:  # the same figures for the Gauss-Newton (J^T J) Laplace posterior
+        std_gn = np.sqrt(np.diag(cv.covariance_gauss_newton))[:n]
+        out["gauss_newton"] = {
+            "inside_95": int(np.sum(np.abs(err[ok]) <= 1.96 * std_gn[ok])),
+            "sq_std": float(np.sum(std_gn[ok] ** 2)),
+            "mahalanobis": float(err @ np.linalg.solve(cv.covariance_gauss_newton[:n, :n], err)),
+            "curvature_ratio": [round(float(r), 3) for r in cv.ratio],
+        }
+    return out
 
 
 def _row(label: str, f: dict, wall: float) -> str:
@@ -154,6 +164,16 @@ def _summary(rows: list[dict], label: str) -> None:
         f"{label}: sum of e^T C^-1 e {maha:.1f} for {dof} parameters (calibrated: {dof} "
         f"+- {np.sqrt(2 * dof):.1f}); per run " + ", ".join(f"{f['mahalanobis']:.1f}" for f in rows)
     )
+    gn = [f["gauss_newton"] for f in rows if "gauss_newton" in f]
+    if len(gn) == len(rows) and rows:
+        gi = sum(g["inside_95"] for g in gn)
+        gr = np.sqrt(sum(f["sq_err"] for f in rows) / max(sum(g["sq_std"] for g in gn), 1e-30))
+        print(
+            f"{label}, J^T J Laplace posterior (before the measured curvature): {gi} of {n} "
+            f"inside the 95 % intervals ({gi / max(n, 1):.0%}); RMS error / RMS std {gr:.2f}; "
+            f"sum of e^T C^-1 e {sum(g['mahalanobis'] for g in gn):.1f}; curvature ratios "
+            + "; ".join(str(g["curvature_ratio"]) for g in gn)
+        )
     print(
         f"{label}: {inside} of {n} truths inside the 95 % intervals ({inside / max(n, 1):.0%}); "
         f"RMS error / RMS std {ratio:.2f}; steps accepted {acc:.0%}; mean RMS error "

@@ -32,7 +32,7 @@ one Jacobian over all parameters at the solution for the joint Laplace posterior
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -44,12 +44,15 @@ from inverse.gn_parameters import GNParameters, windows_of
 from inverse.gn_ties import TiedEvaluator, pair_tie
 from inverse.posterior import (
     BlockFit,
+    MeasuredCurvature,
     WeakDirections,
     at_bound,
     block_fit,
     identifiability,
     laplace_covariance,
+    measured_curvature_covariance,
     weakest_directions,
+    weakest_hessian_directions,
 )
 from inverse.replay import EvaluationCounts, ReplayingEvaluator
 from inverse.residuals import ObservationSet
@@ -59,10 +62,12 @@ __all__ = [
     "GNConfig",
     "GNProblem",
     "GNResult",
+    "JointPosterior",
     "WindowResult",
     "gn_result",
     "identify_gn",
     "jacobian_at",
+    "joint_posterior",
     "solve_window",
 ]
 
@@ -114,6 +119,12 @@ class GNConfig:
         records' filter; :mod:`inverse.gn_continuation`); () = none. With pair_means_first,
         these stages fit pair means too.
     n_weak_directions : weakest directions reported.
+    curvature_directions, curvature_step : the posterior at the solution (the last window, or
+        the joint posterior of all windows) takes the curvature of Phi along its
+        ``curvature_directions`` weakest Gauss-Newton directions from full runs at
+        +-``curvature_step`` posterior std (second differences of Phi; 2 runs per direction)
+        instead of from ``J^T J`` (:func:`inverse.posterior.measured_curvature_covariance`);
+        0 directions = the Gauss-Newton Laplace posterior.
     """
 
     fd_step: float = 2e-4
@@ -142,6 +153,8 @@ class GNConfig:
     pair_means_first: bool = False
     cutoffs: tuple[float, ...] = ()
     n_weak_directions: int = 5
+    curvature_directions: int = 0
+    curvature_step: float = 1.0
 
     def __post_init__(self):
         def need(ok: bool, key: str, allowed: str):
@@ -161,6 +174,7 @@ class GNConfig:
         for key in (
             "max_iterations", "max_rejections", "max_swap_rounds", "n_weak_directions",
             "multistart_starts", "multistart_iterations", "polish_directions", "polish_rounds",
+            "curvature_directions",
         ):  # fmt: skip
             v = getattr(self, key)
             need(isinstance(v, int) and v >= 0, key, "an integer >= 0")
@@ -171,6 +185,7 @@ class GNConfig:
         need(self.lambda0 >= 0, "lambda0", ">= 0")
         need(self.max_step is None or self.max_step > 0, "max_step", "> 0 (prior std) or null")
         need(self.swap_min_difference >= 0, "swap_min_difference", ">= 0 m")
+        need(0 < self.curvature_step <= 3, "curvature_step", "in (0, 3] posterior std")
         need(
             all(c > 0 for c in self.cutoffs) and list(self.cutoffs) == sorted(self.cutoffs),
             "cutoffs",
@@ -239,6 +254,7 @@ class WindowResult:
     stop_reason: str
     counts: EvaluationCounts
     history: list[dict] = field(default_factory=list)
+    curvature: MeasuredCurvature | None = None  # the measured posterior (GNConfig.curvature_*)
     # "static" (static data only, see GNConfig.static_first), "pairs" (pair means only, see
     # GNConfig.pair_means_first: theta is expanded to all parameters, the Jacobian and the
     # covariance are over the pair means) or "all"
@@ -269,6 +285,7 @@ class GNResult:
     counts: EvaluationCounts
     objective: float
     stop_reason: str
+    curvature: MeasuredCurvature | None = None  # None: the Gauss-Newton Laplace posterior
 
     @property
     def std(self) -> np.ndarray:
@@ -523,6 +540,35 @@ class _Window:
             stats["iterations"] += 1
         return s, J
 
+    def posterior(self, s: _State, J: np.ndarray) -> tuple[np.ndarray, MeasuredCurvature | None]:
+        """Covariance of (free parameters, nuisances) at ``s``: the Laplace posterior, its
+        curvature along the ``curvature_directions`` weakest directions measured by full runs
+        (see GNConfig)."""
+        cov_gn = laplace_covariance(J, self.scale)
+        k = self.cfg.curvature_directions
+        if not k or self.static:
+            return cov_gn, None
+        v, lam = weakest_hessian_directions(J, self.scale, k)
+        z0 = self.z_of(s)
+        steps, probes = [], []
+        for d in range(v.shape[1]):
+            dz = self.scale * v[:, d]
+            t = self.cfg.curvature_step / np.sqrt(lam[d])  # scaled units
+            room = np.minimum(self.hi - z0, z0 - self.lo)  # both probes inside the bounds
+            moving = np.abs(dz) > 0
+            t = min(t, 0.999 * float(np.min(room[moving] / np.abs(dz[moving]), initial=np.inf)))
+            steps.append(t)
+            probes += [z0 + t * dz, z0 - t * dz]
+        states = self.full_runs(*zip(*[self.split(s, z) for z in probes], strict=True))
+        measured = lam.copy()
+        for d, t in enumerate(steps):
+            a = 0.5 * (states[2 * d].objective + states[2 * d + 1].objective) - s.objective
+            if t > 0.1 * self.cfg.curvature_step / np.sqrt(lam[d]) and np.isfinite(a):
+                measured[d] = a / t**2
+        step_std = np.array(steps) * np.sqrt(lam)
+        cov = measured_curvature_covariance(J, self.scale, v, measured)
+        return cov, MeasuredCurvature(v, lam, np.maximum(measured, 1.0), step_std, cov_gn)
+
     def misfit(self, s: _State) -> float:
         """chi2 per data point at ``s`` (about chi2/nu when the data outnumber the unknowns)."""
         return s.chi2 / max(1, self.p.observations.n_data)
@@ -642,11 +688,14 @@ def solve_window(
     nuisance: np.ndarray | None = None,
     config: GNConfig | None = None,
     journal: Journal | None = None,
+    posterior: bool = False,
 ) -> WindowResult:
     """Fit the parameters of ``spans`` (others fixed at ``theta``) and the nuisances to all data.
 
     theta : (n_parameters,) m, start (clipped to the bounds); nuisance : start (default: the
     observations' initial values). journal : replays and records this window's evaluations.
+    posterior : this window's covariance is the run's posterior: measure its curvature
+    (``GNConfig.curvature_directions``); else the Gauss-Newton Laplace covariance.
     """
     cfg = config or GNConfig()
     par = problem.parameters
@@ -661,7 +710,7 @@ def solve_window(
     if not np.isfinite(s.objective):
         raise UserError(f"window {tuple(spans)}: the start point's residual is not finite")
     s, J, st = win.solve(s)
-    cov = laplace_covariance(J, win.scale)
+    cov, curvature = win.posterior(s, J) if posterior else (laplace_covariance(J, win.scale), None)
     obs = problem.observations
     return WindowResult(
         tuple(int(v) for v in spans),
@@ -682,7 +731,39 @@ def solve_window(
         st["stop_reason"],
         _counts_since(ev, before),
         st["history"],
+        curvature=curvature,
     )
+
+
+@dataclass
+class JointPosterior:
+    """The posterior of all parameters and nuisances at ``theta`` (after several windows)."""
+
+    jacobian_w: np.ndarray
+    residual_w: np.ndarray
+    difference: np.ndarray
+    covariance: np.ndarray
+    objective: float
+    curvature: MeasuredCurvature | None
+
+
+def joint_posterior(
+    problem: GNProblem,
+    evaluator: Evaluator,
+    theta: np.ndarray,
+    nuisance: np.ndarray,
+    config: GNConfig | None = None,
+) -> JointPosterior:
+    """One full run and one Jacobian over all parameters at ``theta``, and the posterior there
+    (its curvature measured as ``config`` says)."""
+    cfg = config or GNConfig()
+    win = _Window(problem, _as_replaying(evaluator, None), cfg, np.arange(len(problem.parameters)))
+    (s,) = win.full_runs([np.asarray(theta, dtype=float)], [np.asarray(nuisance, dtype=float)])
+    J = win.jacobian(s)
+    cov, curvature = win.posterior(s, J)
+    obs = problem.observations
+    difference = obs.predict(s.result, s.nuisance) - obs.observed
+    return JointPosterior(J, s.residual_w, difference, cov, s.objective, curvature)
 
 
 def jacobian_at(
@@ -780,7 +861,7 @@ def identify_gn(
     final_windows = []
     for k, spans in enumerate(plan):
         ev.use_journal(_window_journal(journal_dir, key, f"w{k}"))
-        w = solve_window(problem, ev, spans, theta, q, cfg)
+        w = solve_window(problem, ev, spans, theta, q, cfg, posterior=len(plan) == 1)
         final_windows.append(w)
         theta, q = w.theta, w.nuisance
     windows += final_windows
@@ -792,19 +873,17 @@ def identify_gn(
             last.difference,
             last.objective,
         )
-        cov_free = last.covariance
+        cov_free, curvature = last.covariance, last.curvature
     else:  # one Jacobian over all parameters at the solution
         ev.use_journal(_window_journal(journal_dir, key, "final"))
-        win = _Window(problem, ev, cfg, np.arange(len(par)))
-        (s,) = win.full_runs([theta], [q])
-        J = win.jacobian(s)
-        cov_free = laplace_covariance(J, win.scale)
-        residual_w, objective = s.residual_w, s.objective
-        difference = obs.predict(s.result, s.nuisance) - obs.observed
+        j = joint_posterior(problem, ev, theta, q, cfg)
+        J, residual_w, difference, cov_free, objective, curvature = (
+            j.jacobian_w, j.residual_w, j.difference, j.covariance, j.objective, j.curvature,
+        )  # fmt: skip
     free = last.free if len(final_windows) == 1 else np.arange(len(par))
     return gn_result(
         problem, cfg, theta, q, windows, (J, residual_w, difference, cov_free, objective, free),
-        ev.counts, last.stop_reason,
+        ev.counts, last.stop_reason, curvature,
     )  # fmt: skip
 
 
@@ -817,6 +896,7 @@ def gn_result(
     at_solution: tuple,
     counts: EvaluationCounts,
     stop_reason: str,
+    curvature: MeasuredCurvature | None = None,
 ) -> GNResult:
     """The :class:`GNResult` of a finished run (``identify_gn``, or its steps run one by one).
 
@@ -833,6 +913,10 @@ def gn_result(
     cov = np.diag(prior_std**2)
     idx = np.concatenate([free, n_par + np.arange(n_q)])
     cov[np.ix_(idx, idx)] = cov_free
+    if curvature is not None:  # its Gauss-Newton covariance over all quantities, as ``cov``
+        cov_gn = np.diag(prior_std**2)
+        cov_gn[np.ix_(idx, idx)] = curvature.covariance_gauss_newton
+        curvature = replace(curvature, covariance_gauss_newton=cov_gn)
     fit = block_fit(J, residual_w, difference, cov_free, obs.block_slices)
     weak = weakest_directions(cov[:n_par, :n_par], par.prior_std, cfg.n_weak_directions)
     bounds = at_bound(
@@ -856,4 +940,5 @@ def gn_result(
         counts,
         objective,
         stop_reason,
+        curvature,
     )

@@ -89,6 +89,23 @@ def gn_dataset(
         "objective": ((), result.objective, {**one, "long_name": "chi2 + prior terms"}),
         "accepted_fraction": ((), result.accepted_fraction, one),
     }
+    cv = result.curvature
+    if cv is not None:  # the curvature along the weakest directions measured by full runs
+        data["posterior_std"][2]["long_name"] = (
+            "posterior std (Laplace, curvature along the weakest directions measured)"
+        )
+        gn_std = np.sqrt(np.diag(cv.covariance_gauss_newton))[:n]
+        data["posterior_std_gauss_newton"] = (
+            "parameter", gn_std, {**m, "long_name": "Laplace posterior std from J^T J alone"},
+        )  # fmt: skip
+        data["curvature_ratio"] = (
+            "curvature_direction", cv.ratio,
+            {**one, "long_name": "measured / Gauss-Newton curvature of Phi along a weakest "
+                                 "direction (below 1: wider than J^T J says)"},
+        )  # fmt: skip
+        data["curvature_step"] = (
+            "curvature_direction", cv.step, {**one, "long_name": "probe step, posterior std"},
+        )  # fmt: skip
     for key, v in result.counts.to_dict().items():
         data[f"n_{key}"] = ((), v, one)
     for j, q in enumerate(nuis):

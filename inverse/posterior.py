@@ -21,10 +21,13 @@ import numpy as np
 
 __all__ = [
     "BlockFit",
+    "MeasuredCurvature",
     "WeakDirections",
     "at_bound",
     "block_fit",
     "laplace_covariance",
+    "measured_curvature_covariance",
+    "weakest_hessian_directions",
     "identifiability",
     "weakest_directions",
 ]
@@ -42,6 +45,59 @@ def laplace_covariance(jacobian_w: np.ndarray, prior_std: np.ndarray) -> np.ndar
     _, sv, vt = np.linalg.svd(M, full_matrices=False)
     cov = (vt.T / sv**2) @ vt
     return 0.5 * (cov + cov.T)
+
+
+def weakest_hessian_directions(
+    jacobian_w: np.ndarray, prior_std: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` weakest directions of the Gauss-Newton Hessian in prior-scaled variables
+    ``u = x / prior_std``: ``(V, lam)``, V (p, k) orthonormal columns, lam (k,) the curvature
+    ``v^T (S J^T J S + I) v`` along each (1 = the prior's alone), smallest first. The posterior
+    std along column v is ``1 / sqrt(lam)`` in u (``prior_std * v / sqrt(lam)`` in x)."""
+    js = np.asarray(jacobian_w, dtype=float) * np.asarray(prior_std, dtype=float)
+    lam, vec = np.linalg.eigh(js.T @ js + np.eye(js.shape[1]))
+    k = max(0, min(int(k), lam.size))
+    return vec[:, :k], lam[:k]
+
+
+@dataclass(frozen=True)
+class MeasuredCurvature:
+    """The curvature of Phi measured along the weakest Gauss-Newton directions.
+
+    directions : (p, k) orthonormal, in prior-scaled variables (parameters then nuisances).
+    gauss_newton, measured : (k,) curvature ``v^T H v`` (H = half the Hessian of Phi, scaled
+        variables; 1 = the prior's alone) from ``J^T J`` and from second differences of Phi.
+    step : (k,) the probe step in posterior std (GN) along each direction.
+    covariance_gauss_newton : (p, p) the Laplace covariance from ``J^T J`` alone.
+    """
+
+    directions: np.ndarray
+    gauss_newton: np.ndarray
+    measured: np.ndarray
+    step: np.ndarray
+    covariance_gauss_newton: np.ndarray
+
+    @property
+    def ratio(self) -> np.ndarray:
+        """(k,) measured / Gauss-Newton curvature (below 1: wider than GN's Laplace)."""
+        return self.measured / self.gauss_newton
+
+
+def measured_curvature_covariance(
+    jacobian_w: np.ndarray, prior_std: np.ndarray, directions: np.ndarray, measured: np.ndarray
+) -> np.ndarray:
+    """(p, p) covariance whose curvature along ``directions`` (scaled, see
+    :func:`weakest_hessian_directions`) is ``measured`` (floored at 1, the prior's: a direction
+    whose measured curvature is lower than the prior's says the data add nothing there)."""
+    s = np.asarray(prior_std, dtype=float)
+    js = np.asarray(jacobian_w, dtype=float) * s
+    h = js.T @ js + np.eye(s.size)
+    v = np.asarray(directions, dtype=float)
+    now = np.einsum("ik,ij,jk->k", v, h, v)
+    h = h + (v * (np.maximum(np.asarray(measured, dtype=float), 1.0) - now)) @ v.T
+    w, u = np.linalg.eigh(0.5 * (h + h.T))
+    cov = (u / np.maximum(w, 1e-12)) @ u.T
+    return s[:, None] * cov * s[None, :]
 
 
 def identifiability(covariance: np.ndarray, prior_std: np.ndarray) -> np.ndarray:

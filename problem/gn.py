@@ -67,6 +67,9 @@ FE_GN_DEFAULTS = {
     "max_swap_rounds": 6,
     "polish_directions": 4,
     "polish_rounds": 3,
+    # the posterior's curvature along the 4 weakest directions from full runs at +-1 std:
+    # J^T J overstates it there (0.4-0.9 of it measured; docs/gauss-newton.md, calibration)
+    "curvature_directions": 4,
 }
 
 

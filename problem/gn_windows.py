@@ -4,7 +4,7 @@ separate calls, so that a Prefect task can run each (``flows.identify``).
 :func:`gn_steps` lists the steps of a run (``static-w0``, ... when surveys are fitted first,
 ``w0``, ``w1``, ..., and ``final``, the joint posterior over all parameters after several
 windows); :class:`GNWindowRun` runs them in order from the public calls
-:func:`~inverse.gauss_newton.solve_window` and :func:`~inverse.gauss_newton.jacobian_at`, with
+:func:`~inverse.gauss_newton.solve_window` and :func:`~inverse.gauss_newton.joint_posterior`, with
 the journals of :func:`problem.gn.run_gn` (same files, same keys: a windowed run replays a
 direct one and vice versa), and writes the same ``identify.nc``. A step that fails leaves the
 run's state at the step's start; running the step again replays its journal. No Prefect here.
@@ -25,15 +25,12 @@ from inverse.gauss_newton import (
     GNResult,
     WindowResult,
     gn_result,
-    jacobian_at,
+    joint_posterior,
     solve_window,
 )
 from inverse.gn_continuation import continuation_cutoffs, low_passed_observations
 from inverse.gn_parameters import windows_of
-from inverse.posterior import (
-    block_fit,
-    laplace_covariance,
-)
+from inverse.posterior import block_fit
 from inverse.replay import EvaluationCounts, ReplayingEvaluator
 from inverse.residuals import ObservationSet
 from problem.gn import GNSetup, gn_journal, gn_run_config, write_gn_result
@@ -124,14 +121,6 @@ def _nuisance_prior(obs: ObservationSet):
     )
 
 
-def _objective(problem: GNProblem, theta, nuisance, residual_w) -> float:
-    par = problem.parameters
-    q0, qs, _, _ = _nuisance_prior(problem.observations)
-    prior = (np.asarray(theta) - par.prior_mean) / par.prior_std
-    nres = (np.asarray(nuisance) - q0) / qs
-    return float(residual_w @ residual_w + prior @ prior + nres @ nres)
-
-
 def _fit_summary(obs: ObservationSet, residual_w, difference, nu) -> dict:
     """chi2 (total and per block), chi2/nu with the given nu per block, residual RMS per block."""
     chi2 = [float(residual_w[s] @ residual_w[s]) for s in obs.block_slices]
@@ -162,7 +151,7 @@ class GNWindowRun:
         self.nuisance = gn.problem.observations.initial_nuisance()
         self.windows: list[WindowResult] = []
         self.final_windows: list[WindowResult] = []
-        self.joint: dict | None = None
+        self.joint = None  # the JointPosterior of the last step, when there are several windows
         self.steps = gn_steps(gn.problem, self.cfg)
 
     def _problem_of(self, step: GNStep) -> GNProblem:
@@ -191,7 +180,10 @@ class GNWindowRun:
         else:
             q_start = None if step.stage == "static" else self.nuisance
             theta_start = par.clip(self.theta)
-            w = solve_window(problem, self.ev, step.spans, self.theta, q_start, self.cfg)
+            last = step.stage == "all" and not any(t.stage == "joint" for t in self.steps)
+            w = solve_window(
+                problem, self.ev, step.spans, self.theta, q_start, self.cfg, posterior=last
+            )
             w.stage = f"lowpass-{step.cutoff_hz:g}Hz" if step.stage == "lowpass" else step.stage
             q_before = obs.initial_nuisance() if q_start is None else q_start
             r0 = self.ev.first_complete
@@ -226,19 +218,10 @@ class GNWindowRun:
 
     def _joint(self, problem: GNProblem, t0: float, before_counts: dict) -> dict:
         obs = problem.observations
-        J, r_w = jacobian_at(problem, self.ev, self.theta, self.nuisance, self.cfg)
-        res = self.ev.complete[_key(self.theta)]
-        difference = obs.predict(res, self.nuisance) - obs.observed
-        scale = np.concatenate([problem.parameters.prior_std, _nuisance_prior(obs)[1]])
-        cov = laplace_covariance(J, scale)
-        fit = block_fit(J, r_w, difference, cov, obs.block_slices)
-        self.joint = {
-            "jacobian_w": J,
-            "residual_w": r_w,
-            "difference": difference,
-            "covariance": cov,
-            "objective": _objective(problem, self.theta, self.nuisance, r_w),
-        }
+        j = joint_posterior(problem, self.ev, self.theta, self.nuisance, self.cfg)
+        r_w, difference = j.residual_w, j.difference
+        fit = block_fit(j.jacobian_w, r_w, difference, j.covariance, obs.block_slices)
+        self.joint = j
         summary = _fit_summary(obs, r_w, difference, fit.nu)
         return {"before": summary, "after": summary, "changed": [], "max_change_m": 0.0,
                 "stop_reason": "joint posterior"}  # fmt: skip
@@ -255,15 +238,18 @@ class GNWindowRun:
         if self.joint is None:
             J, residual_w, difference = last.jacobian_w, last.residual_w, last.difference
             cov_free, objective, free = last.covariance, last.objective, last.free
+            curvature = last.curvature
         else:
             j = self.joint
-            J, residual_w, difference = j["jacobian_w"], j["residual_w"], j["difference"]
-            cov_free, objective, free = j["covariance"], j["objective"], np.arange(len(par))
+            J, residual_w, difference = j.jacobian_w, j.residual_w, j.difference
+            cov_free, objective, free = j.covariance, j.objective, np.arange(len(par))
+            curvature = j.curvature
         c = self.ev.counts
         counts = EvaluationCounts(c.full_runs, c.restarted_runs, c.static_solves, c.replayed)
         return gn_result(
             problem, self.cfg, self.theta, self.nuisance, list(self.windows),
             (J, residual_w, difference, cov_free, objective, free), counts, last.stop_reason,
+            curvature,
         )  # fmt: skip
 
     def finish(self) -> GNResult:

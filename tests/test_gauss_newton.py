@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from inverse.errors import UserError
-from inverse.evaluator import SerialEvaluator
+from inverse.evaluator import ForwardResult, SerialEvaluator
 from inverse.force_residual import filter_noise
 from inverse.gauss_newton import GNConfig, GNProblem, identify_gn, jacobian_at
 from inverse.record_observation import RecordObservation
@@ -427,3 +427,60 @@ def test_step_cap_limits_each_move():
     assert np.max(np.abs(one.theta) / par.prior_std) == pytest.approx(0.1, rel=1e-9)
     capped = identify_gn(prob, SerialEvaluator(toy), config=GNConfig(max_step=0.25))
     assert np.all(np.abs(capped.theta - truth) < 0.5 * capped.std[: len(par)])
+
+
+class _CurvedToy(LinearToy):
+    """``LinearToy`` plus ``c (theta_0 / 25 mm)^2 pattern``: the Hessian of Phi is not J^T J."""
+
+    def __init__(self, params, x, c: float):
+        super().__init__(params, x, seed=1)
+        self.G[:, 0] *= 0.02  # theta_0 weakly seen: its curvature is where J^T J errs
+        self.c = c
+        self.pattern = 40.0 * np.exp(-np.abs(self.x - params.x[0]) / 10.0)
+
+    def quad(self, theta) -> np.ndarray:
+        return self.c * (np.asarray(theta)[0] / 0.025) ** 2 * self.pattern
+
+    def __call__(self, req):
+        res = super().__call__(req)
+        return ForwardResult(res.force + self.quad(req.theta), res.wall_time, {}, {})
+
+
+def test_measured_curvature_is_the_exact_hessian_of_a_nonlinear_toy():
+    par = dropper_parameters(n_spans=1, positions=2)
+    x = model_grid(100.0)
+    toy = _CurvedToy(par, x, c=-1.0)
+    rng = np.random.default_rng(4)
+    truth = rng.normal(0.0, 0.008, len(par))
+    truth[0] = 0.0
+    raw_std = 1.0
+    # a misfit along the curvature term's pattern that the model cannot absorb (its sign is
+    # the other): at the solution theta_0 = 0, where J^T J sees almost nothing of theta_0 and
+    # the residual-curvature term of the Hessian is all there is
+    y = toy.base + toy.G @ truth + 0.3 * toy.pattern + rng.normal(0, raw_std, x.size)
+    rec = RecordObservation("ref", x, x, y, (10.0, 90.0), SPEED, DT, raw_std, None, estimate=())
+    prob = GNProblem(par, ObservationSet([rec]))
+    # a short probe step: the second difference tends to the Hessian (the default step of 1
+    # posterior std gives the secant over the posterior's width, here 35 % above it)
+    cfg = GNConfig(
+        **{**TIGHT.to_dict(), "curvature_directions": 2, "curvature_step": 0.05,
+           "swap_trials": False}
+    )  # fmt: skip
+    res = identify_gn(prob, SerialEvaluator(toy), config=cfg)
+    # the exact half Hessian of Phi at the solution, in prior-scaled variables
+    fb = rec.blocks[0]
+    idx = np.searchsorted(x, fb.x)
+    th = res.theta
+    r = ((toy.base + toy.G @ th + toy.quad(th))[idx] - fb.observed) / raw_std
+    J = toy.G[idx].copy()
+    J[:, 0] += 2.0 * toy.c * th[0] / 0.025**2 * toy.pattern[idx]
+    J /= raw_std
+    h = J.T @ J + np.diag(1.0 / par.prior_std**2)
+    h[0, 0] += float(r @ (2.0 * toy.c / 0.025**2 * toy.pattern[idx] / raw_std))
+    h_u = h * np.outer(par.prior_std, par.prior_std)
+    cv = res.curvature
+    exact = np.einsum("ik,ij,jk->k", cv.directions, h_u, cv.directions)
+    np.testing.assert_allclose(cv.measured, exact, rtol=0.02)
+    assert np.max(np.abs(cv.ratio - 1.0)) > 0.2  # J^T J was wrong there: the test can fail
+    # and the covariance is the measured one, not Gauss-Newton's
+    assert not np.allclose(res.covariance, cv.covariance_gauss_newton, rtol=0.05)

@@ -10,6 +10,8 @@ machine: wall times noisy.
     python benchmarks/gn_fe.py worth --seeds 3 1 2      # survey alone vs + force; calibration
     python benchmarks/gn_fe.py demo-data --seeds 3 1 2  # the demo's data (survey at droppers 1 mm)
     python benchmarks/gn_fe.py noise --seeds 1 2 3      # pure noise: chi2/nu of the design's force
+    python benchmarks/gn_fe.py nuisance --seeds 4       # shifted 0.3 m, stretched 0.2 %, +5 N
+    python benchmarks/gn_fe.py posterior --seeds 3 1 2  # posteriors at the worth runs' estimates
 """
 
 from __future__ import annotations
@@ -246,6 +248,160 @@ def cmd_noise(args, config) -> None:
     print(f"pure noise: chi2/nu mean {np.mean(chis):.3f} ({min(chis):.3f}..{max(chis):.3f})")
 
 
+def _misaligned(work: Path, setup, seed: int, noise: float, draw: str,
+                shift: float, stretch: float, offset: float) -> Path:  # fmt: skip
+    """The record of ``_reference(seed)`` as a misaligned measuring car would write it: a
+    feature the model has at x appears at ``anchor + (1 + stretch)(x - anchor) + shift``
+    (anchor: the sector's centre), the force is ``offset`` N higher; the same noise draw."""
+    import xarray as xr
+
+    from fem.signal import lowpass
+    from inverse.io import write_dataset_atomic
+    from inverse.nuisance import model_positions
+
+    out = work / f"ref-s{seed}-n{noise:g}-{draw}-shift{shift:g}-stretch{stretch:g}-off{offset:g}.nc"
+    if out.exists():
+        return out
+    clean, _ = _reference(work, setup, seed, 0.0, draw, "none", None)
+    with xr.open_dataset(clean) as ds:
+        ds = ds.load()
+    dt = float(ds.attrs["time_step_s"])
+    cut = setup.case.simulation.filter_cutoff_hz
+    rng = np.random.default_rng(seed + 1_000_003)  # the draw of _reference's noisy record
+    n = ds.sizes["time"]
+    raw_noise = rng.normal(0.0, noise, n)
+    x = ds.x.values
+    a0, a1 = (float(v) for v in ds.attrs["analysis_sector_m"])
+    xm = model_positions(x, shift, stretch, 0.5 * (a0 + a1))
+    raw = np.interp(xm, x, ds.contact_force.values) + offset + raw_noise
+    filt = np.interp(xm, x, lowpass(ds.contact_force.values, dt, cut)) + offset
+    ds["contact_force"] = ("time", raw, ds.contact_force.attrs)
+    ds["contact_force_filtered"] = (
+        "time", filt + lowpass(raw_noise, dt, cut), ds.contact_force_filtered.attrs,
+    )  # fmt: skip
+    ds.attrs.update(noise_std_N=float(noise), misalignment=f"shift {shift} m, stretch "
+                    f"{stretch}, offset {offset} N")  # fmt: skip
+    write_dataset_atomic(ds, out)
+    return out
+
+
+def cmd_nuisance(args, config) -> None:
+    """A record shifted 0.3 m, stretched 0.2 %, offset 5 N (same noise draw) against the
+    aligned record: nuisances back within 2 sigma, the same dropper errors."""
+    fspec, setup = _setup(args.cache_dir)
+    work = Path(args.work)
+    shift, stretch, offset = 0.3, 0.002, 5.0
+    print(HEAD)
+    for seed in args.seeds:
+        ref, sv = _reference(work, setup, seed, args.force_std, args.draw, args.survey,
+                             args.survey_std)  # fmt: skip
+        res_a, gn, wall_a = _identify(fspec, ref, sv, config, work / f"gn-both-{seed}.nc")
+        fa = _figures(res_a, gn)
+        print(_row(f"seed {seed}, aligned record", fa, wall_a), flush=True)
+        mis = _misaligned(work, setup, seed, args.force_std, args.draw, shift, stretch, offset)
+        res_m, gn_m, wall_m = _identify(fspec, mis, sv, config, work / f"gn-mis-{seed}.nc")
+        fm = _figures(res_m, gn_m, gn.truth)
+        print(_row(f"seed {seed}, shifted {shift} m, stretched {stretch:.1%}, +{offset} N", fm,
+                   wall_m), flush=True)  # fmt: skip
+        n = len(gn.problem.parameters)
+        for k, (name, true) in enumerate(zip(("offset", "shift", "stretch"),
+                                             (offset, shift, stretch), strict=True)):  # fmt: skip
+            est, std = float(res_m.nuisance[k]), float(res_m.std[n + k])
+            print(f"  {name}: {est:.5g} +- {std:.2g} (true {true:g}; {abs(est - true) / std:.2f}"
+                  f" sigma); aligned record: {float(res_a.nuisance[k]):.3g} +- "
+                  f"{float(res_a.std[n + k]):.2g}")  # fmt: skip
+        d = 1e3 * np.sqrt(np.mean((res_m.theta - res_a.theta) ** 2))
+        print(f"  dropper RMS error {fm['rms_error_mm']:.3f} mm (aligned {fa['rms_error_mm']:.3f}"
+              f" mm); RMS difference of the two estimates {d:.3f} mm against a mean posterior std"
+              f" {fa['mean_std_mm']:.3f} mm")  # fmt: skip
+
+
+def _half_gradient(win, s0, z) -> np.ndarray:
+    """Half the gradient of Phi at ``z`` in prior-scaled variables (a full run and a Jacobian)."""
+    (st,) = win.full_runs(*zip(win.split(s0, z), strict=True))
+    return (win.jacobian(st) * win.scale).T @ st.residual_w + (z - win.mean) / win.scale
+
+
+def cmd_posterior(args, config) -> None:
+    """At the estimates of ``worth``'s runs (``gn-both-SEED.nc`` in ``--work``), the posterior
+    three ways: Gauss-Newton's J^T J; its curvature along the 4 weakest directions measured by
+    second differences of Phi (the FE default, ``curvature_directions``); the Hessian of Phi in
+    every direction from central differences of the gradient at +-1 posterior std (2 Jacobians
+    per direction). Also Phi on the line from the estimate to the truth against the quadratic."""
+    import xarray as xr
+
+    from inverse.evaluator import SerialEvaluator
+    from inverse.gauss_newton import _Window
+    from inverse.replay import ReplayingEvaluator
+    from problem.gn import build_gn, gn_run_config
+    from problem.spec import IdentificationSpec, Observation
+
+    fspec, setup = _setup(args.cache_dir)
+    work = Path(args.work)
+    cfg = gn_run_config(config)
+    tot: dict[str, list] = {"gauss-newton": [], "measured-4": [], "hessian-all": []}
+    for seed in args.seeds:
+        ref, sv = _reference(work, setup, seed, args.force_std, args.draw, args.survey,
+                             args.survey_std)  # fmt: skip
+        obs = (Observation("force", str(ref)), Observation("survey", str(sv)))
+        gn = build_gn(IdentificationSpec(fspec, obs, "GN", spans=SPANS))
+        with xr.open_dataset(work / f"gn-both-{seed}.nc") as ds:
+            n = len(gn.problem.parameters)
+            theta, q = ds.estimate.values[:n].copy(), ds.nuisance_estimate.values.copy()
+            ok = ds.identifiability.values[:n] >= 0.5
+        ev = ReplayingEvaluator(SerialEvaluator(gn.forward_factory.build()))
+        win = _Window(gn.problem, ev, cfg, np.arange(n))
+        sc = win.scale
+        t0 = time.perf_counter()
+        (s0,) = win.full_runs([theta], [q])
+        J = win.jacobian(s0)
+        js = J * sc
+        h_gn = js.T @ js + np.eye(sc.size)
+        cov_m, cv = win.posterior(s0, J)
+        lam, vec = np.linalg.eigh(h_gn)
+
+        z0 = win.z_of(s0)
+        y = np.empty_like(h_gn)
+        for k in range(sc.size):  # Hessian-vector products at +-1 posterior std
+            t = 1.0 / np.sqrt(lam[k])
+            dz = t * sc * vec[:, k]
+            gp, gm = _half_gradient(win, s0, z0 + dz), _half_gradient(win, s0, z0 - dz)
+            y[:, k] = (gp - gm) / (2 * t)
+        m = vec.T @ y
+        h_all = vec @ (0.5 * (m + m.T)) @ vec.T
+        w, u = np.linalg.eigh(h_all)
+        cov_h = sc[:, None] * ((u / np.maximum(w, 1e-12)) @ u.T) * sc[None, :]
+        e = theta - gn.truth
+        line = []
+        for t in (0.25, 0.5, 0.75, 1.0):
+            (st,) = win.full_runs([theta - t * e], [q])
+            line.append(st.objective - s0.objective)
+        quad = float((e / sc[:n]) @ h_gn[:n, :n] @ (e / sc[:n]))
+        wall = time.perf_counter() - t0
+        print(
+            f"seed {seed}: curvature ratio along the 4 weakest directions (measured / J^T J) "
+            f"{np.round(cv.ratio, 2).tolist()}; Phi from the estimate towards the truth at "
+            f"t = 0.25, 0.5, 0.75, 1: {', '.join(f'{v:.2f}' for v in line)} (J^T J quadratic: "
+            f"{', '.join(f'{quad * t * t:.1f}' for t in (0.25, 0.5, 0.75, 1.0))}); {wall:.0f} s"
+        )
+        for label, cov in (("gauss-newton", cv.covariance_gauss_newton), ("measured-4", cov_m),
+                           ("hessian-all", cov_h)):  # fmt: skip
+            std = np.sqrt(np.diag(cov))[:n]
+            f = (int(np.sum(np.abs(e[ok]) <= 1.96 * std[ok])), int(ok.sum()),
+                 float(np.sum(e[ok] ** 2)), float(np.sum(std[ok] ** 2)),
+                 float(e @ np.linalg.solve(cov[:n, :n], e)))  # fmt: skip
+            tot[label].append(f)
+            print(
+                f"  {label}: {f[0]}/{f[1]} inside the 95 % intervals, RMS std "
+                f"{1e3 * np.sqrt(np.mean(std**2)):.3f} mm, e^T C^-1 e {f[4]:.1f} for {n}"
+            )
+    for label, rows in tot.items():
+        a = np.array(rows, dtype=float).sum(axis=0)
+        print(f"{label}: {a[0]:.0f} of {a[1]:.0f} inside the 95 % intervals ({a[0] / a[1]:.0%}); "
+              f"RMS error / RMS std {np.sqrt(a[2] / a[3]):.2f}; sum of e^T C^-1 e {a[4]:.1f} for "
+              f"{len(rows) * n} parameters")  # fmt: skip
+
+
 def cmd_jacobian(args, config) -> None:
     """Columns as GN computes them (restart variants) against full-run central differences."""
     from inverse.evaluator import EvalRequest, SerialEvaluator
@@ -292,7 +448,9 @@ def cmd_jacobian(args, config) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("jacobian", "worth", "demo-data", "noise"))
+    ap.add_argument(
+        "what", choices=("jacobian", "worth", "demo-data", "noise", "nuisance", "posterior")
+    )
     ap.add_argument("--seeds", type=int, nargs="+", default=[3, 1, 2])
     ap.add_argument("--config", default=None, help="TOML file with a [gn] table")
     ap.add_argument("--force-std", type=float, default=2.0, help="N, raw force noise")
@@ -315,7 +473,8 @@ def main() -> None:
 
     print(f"[gn] {json.dumps(config.get('gn', {}))} over {json.dumps(FE_GN_DEFAULTS)}")
     {"jacobian": cmd_jacobian, "worth": cmd_worth, "demo-data": cmd_demo_data,
-     "noise": cmd_noise}[args.what](args, config)  # fmt: skip
+     "noise": cmd_noise, "nuisance": cmd_nuisance,
+     "posterior": cmd_posterior}[args.what](args, config)  # fmt: skip
 
 
 if __name__ == "__main__":

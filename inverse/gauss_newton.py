@@ -59,6 +59,7 @@ from inverse.residuals import ObservationSet
 from inverse.store import Journal, run_key
 
 __all__ = [
+    "GN_REVISION",
     "GNConfig",
     "GNProblem",
     "GNResult",
@@ -72,6 +73,11 @@ __all__ = [
 ]
 
 
+# the optimiser's revision, part of a run's resume key: a change of its logic that takes another
+# path from the same config must not replay (and then contradict) an older run's journals
+GN_REVISION = 2  # 2: swaps after a crawling descent, a step budget per descent (session 5)
+
+
 @dataclass(frozen=True)
 class GNConfig:
     """Settings of a Gauss-Newton identification (part of the resume key).
@@ -82,7 +88,9 @@ class GNConfig:
         (at the first parameter of its span - margin: one restart position per span, for a
         forward that saves one incumbent state per restart position).
     column_length : m after a parameter's x where its column is truncated; None = whole record.
-    max_iterations : accepted steps per window (each followed by one Jacobian batch).
+    max_iterations : accepted steps per descent (each followed by one Jacobian batch); a swap
+        or a multistart that is kept starts a new descent with its own budget. A descent that
+        used its budget with chi2 per point still above ``multistart_chi2`` goes on to the swaps.
     max_rejections : consecutive rejected trial steps before a window stops.
     ftol, chi2_tol : the descent ends when a step lowers Phi, or the linear model predicts it
         would lower Phi, by less than ``max(ftol * Phi, chi2_tol)`` (Phi is in chi2 units: a
@@ -643,8 +651,13 @@ class _Window:
                 if decrease < self.enough(s):
                     stalled = "ftol"
             reason = stalled
+            # a descent that used its steps while chi2 per point is still far above 1 is
+            # crawling in a wrong basin (twin wires exchanged): that is what the swaps are for
+            crawling = reason == "max_iterations" and self.misfit(s) > cfg.multistart_chi2
             if not (
-                cfg.swap_trials and swap_rounds < cfg.max_swap_rounds and reason != "max_iterations"
+                cfg.swap_trials
+                and swap_rounds < cfg.max_swap_rounds
+                and (reason != "max_iterations" or crawling)
             ):
                 break
             swap_rounds += 1
@@ -659,6 +672,7 @@ class _Window:
             J = self.jacobian(s)
             stats["iterations"] += 1
             lam, grow = cfg.lambda0, 2.0
+            steps = 0  # a new descent from the swapped state, with its own step budget
         s, J = self.polish(s, J, stats)
         stats["stop_reason"] = reason
         return s, J, stats

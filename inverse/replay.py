@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from inverse.errors import UserError
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
 from inverse.store import Journal, as_float_list
 
@@ -180,9 +181,10 @@ class ReplayingEvaluator:
             rec = self.journal.get(i) if self.journal is not None else None
             if rec is not None:
                 if not np.array_equal(np.asarray(rec["theta"]), np.asarray(req.theta, float)):
-                    raise ValueError(
+                    raise UserError(
                         f"{self.journal.path}: evaluation {i} was of another parameter vector "
-                        "(journal of a different run or a non-deterministic optimiser)"
+                        "(a journal of a different run, or of another version of the optimiser):"
+                        " move the journal away or write to another --out"
                     )
                 out[j] = self._replay(rec)
                 self._count(req, replayed=True)

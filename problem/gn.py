@@ -19,7 +19,7 @@ import numpy as np
 from fem.signal import lowpass
 from fem.time_grid import time_grid
 from inverse.errors import UserError
-from inverse.gauss_newton import GNConfig, GNProblem, identify_gn
+from inverse.gauss_newton import GN_REVISION, GNConfig, GNProblem, identify_gn
 from inverse.gn_dataset import gn_dataset
 from inverse.gn_parameters import GNParameters
 from inverse.io import write_dataset_atomic
@@ -303,7 +303,8 @@ def gn_run_config(config: dict | None) -> GNConfig:
 def gn_journal(gn: GNSetup, cfg: GNConfig, out: str | Path) -> tuple[Path, str]:
     """(journal folder beside ``out``, run key) of a GN run: the windows' journals live there."""
     out = Path(out)
-    return out.with_name(f"{out.stem}.gn-journal"), run_key(base=gn.key, config=cfg.to_dict())
+    key = run_key(base=gn.key, config=cfg.to_dict(), revision=GN_REVISION)
+    return out.with_name(f"{out.stem}.gn-journal"), key
 
 
 def write_gn_result(

@@ -328,7 +328,7 @@ def test_replay_refuses_a_journal_of_another_run(tmp_path):
     j = Journal(tmp_path / "j.jsonl", "key")
     ReplayingEvaluator(SerialEvaluator(toy), j).map([EvalRequest(np.zeros(len(par)))])
     ev = ReplayingEvaluator(SerialEvaluator(toy), Journal(tmp_path / "j.jsonl", "key"))
-    with pytest.raises(ValueError, match="evaluation 0 was of another parameter vector"):
+    with pytest.raises(UserError, match="evaluation 0 was of another parameter vector"):
         ev.map([EvalRequest(np.full(len(par), 1e-3))])
     ev = ReplayingEvaluator(SerialEvaluator(toy), Journal(tmp_path / "j.jsonl", "key"))
     (res,) = ev.map([EvalRequest(np.zeros(len(par)))])
@@ -423,7 +423,8 @@ def test_step_cap_limits_each_move():
     obs = RecordObservation("ref", x, x, toy.force(truth), (10, 100), SPEED, DT, 2.0,
                             butter_lowpass, estimate=())  # fmt: skip
     prob = GNProblem(par, ObservationSet([obs]))
-    one = identify_gn(prob, SerialEvaluator(toy), config=GNConfig(max_iterations=1, max_step=0.1))
+    one_step = GNConfig(max_iterations=1, max_step=0.1, swap_trials=False)  # one move exactly
+    one = identify_gn(prob, SerialEvaluator(toy), config=one_step)
     assert np.max(np.abs(one.theta) / par.prior_std) == pytest.approx(0.1, rel=1e-9)
     capped = identify_gn(prob, SerialEvaluator(toy), config=GNConfig(max_step=0.25))
     assert np.all(np.abs(capped.theta - truth) < 0.5 * capped.std[: len(par)])

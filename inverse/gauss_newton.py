@@ -556,13 +556,14 @@ class _Window:
         k = self.cfg.curvature_directions
         if not k or self.static:
             return cov_gn, None
-        v, lam = weakest_hessian_directions(J, self.scale, k)
         z0 = self.z_of(s)
+        room = np.minimum(self.hi - z0, z0 - self.lo)  # both probes inside the bounds
+        inside = room > 1e-3 * (self.hi - self.lo)  # at a bound: flagged, not probed
+        v, lam = weakest_hessian_directions(J, self.scale, k, among=inside)
         steps, probes = [], []
         for d in range(v.shape[1]):
             dz = self.scale * v[:, d]
             t = self.cfg.curvature_step / np.sqrt(lam[d])  # scaled units
-            room = np.minimum(self.hi - z0, z0 - self.lo)  # both probes inside the bounds
             moving = np.abs(dz) > 0
             t = min(t, 0.999 * float(np.min(room[moving] / np.abs(dz[moving]), initial=np.inf)))
             steps.append(t)

@@ -48,16 +48,22 @@ def laplace_covariance(jacobian_w: np.ndarray, prior_std: np.ndarray) -> np.ndar
 
 
 def weakest_hessian_directions(
-    jacobian_w: np.ndarray, prior_std: np.ndarray, k: int
+    jacobian_w: np.ndarray, prior_std: np.ndarray, k: int, among: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` weakest directions of the Gauss-Newton Hessian in prior-scaled variables
     ``u = x / prior_std``: ``(V, lam)``, V (p, k) orthonormal columns, lam (k,) the curvature
     ``v^T (S J^T J S + I) v`` along each (1 = the prior's alone), smallest first. The posterior
-    std along column v is ``1 / sqrt(lam)`` in u (``prior_std * v / sqrt(lam)`` in x)."""
+    std along column v is ``1 / sqrt(lam)`` in u (``prior_std * v / sqrt(lam)`` in x).
+    among : (p,) bool, the variables the directions may move (e.g. those not at a bound); the
+    directions are those of the Hessian restricted to them, zero elsewhere."""
     js = np.asarray(jacobian_w, dtype=float) * np.asarray(prior_std, dtype=float)
-    lam, vec = np.linalg.eigh(js.T @ js + np.eye(js.shape[1]))
+    keep = np.ones(js.shape[1], bool) if among is None else np.asarray(among, dtype=bool)
+    sub = js[:, keep]
+    lam, vec = np.linalg.eigh(sub.T @ sub + np.eye(sub.shape[1]))
     k = max(0, min(int(k), lam.size))
-    return vec[:, :k], lam[:k]
+    v = np.zeros((js.shape[1], k))
+    v[keep] = vec[:, :k]
+    return v, lam[:k]
 
 
 @dataclass(frozen=True)

@@ -233,9 +233,13 @@ def test_parameter_beyond_its_bound_ends_at_the_bound_and_is_flagged():
     obs = RecordObservation(
         "ref", x, x, toy.force(truth), (10, 100), SPEED, DT, 2.0, butter_lowpass, estimate=()
     )
-    res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy))
+    cfg = GNConfig(curvature_directions=3)
+    res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=cfg)
     assert res.theta[3] == pytest.approx(par.upper[3])
     assert res.at_bound[: len(par)].tolist() == [i == 3 for i in range(len(par))]
+    # the posterior's probes move the parameters inside their bounds only, at the full step
+    assert np.all(res.curvature.directions[3] == 0.0)
+    np.testing.assert_allclose(res.curvature.step, 1.0, rtol=1e-9)
 
 
 def test_survey_only_uses_static_solves():

@@ -89,3 +89,16 @@ def test_measured_curvature_replaces_gauss_newtons_along_the_weak_directions_onl
     # a measured curvature below the prior's is floored at the prior's (no wider than the prior)
     cov = measured_curvature_covariance(J, s, v, np.array([0.1, lam[1]]))
     assert abs(v[:, 0] @ (cov / np.outer(s, s)) @ v[:, 0] - 1.0) < 1e-9
+
+
+def test_weak_directions_among_some_variables_leave_the_others_still():
+    rng = np.random.default_rng(1)
+    J = rng.normal(size=(20, 4)) * np.array([1e4, 1e3, 1e2, 10.0])
+    s = np.full(4, 0.0125)
+    among = np.array([True, True, False, True])
+    v, lam = weakest_hessian_directions(J, s, 2, among=among)
+    assert np.all(v[2] == 0.0)
+    np.testing.assert_allclose(v.T @ v, np.eye(2), atol=1e-12)
+    js = (J * s)[:, among]
+    w = np.linalg.eigvalsh(js.T @ js + np.eye(3))
+    np.testing.assert_allclose(lam, w[:2], rtol=1e-12)

@@ -67,6 +67,11 @@ FE_GN_DEFAULTS = {
     "max_swap_rounds": 6,
     "polish_directions": 4,
     "polish_rounds": 3,
+    # a descent ends when the linear model promises less than 0.05 of Phi (a move of about
+    # 0.2 posterior std), or after 4 rejected trials in a row (damping x1024): below that the
+    # forward's roughness (contact switching) decides, and each further trial is a wasted run
+    "chi2_tol": 0.05,
+    "max_rejections": 4,
     # the posterior's curvature along the 4 weakest directions from full runs at +-1 std:
     # J^T J overstates it there (0.4-0.9 of it measured; docs/gauss-newton.md, calibration)
     "curvature_directions": 4,

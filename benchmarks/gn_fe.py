@@ -124,6 +124,13 @@ def _figures(res, gn, truth=None) -> dict:
         "mahalanobis": float(err @ np.linalg.solve(res.covariance[:n, :n], err)),
         "n": n,
     }
+    trailing = 0  # rejected trials at the end of each window: how its last descent ended
+    for w in res.windows:
+        ok_steps = [bool(np.isfinite(h["rho"]) and h["rho"] > 1e-4) for h in w.history]
+        while ok_steps and not ok_steps[-1]:
+            ok_steps.pop()
+            trailing += 1
+    out["trailing_rejections"] = trailing
     cv = res.curvature
     if cv is not None:  # the same figures for the Gauss-Newton (J^T J) Laplace posterior
         std_gn = np.sqrt(np.diag(cv.covariance_gauss_newton))[:n]
@@ -160,6 +167,9 @@ def _summary(rows: list[dict], label: str) -> None:
     n = sum(f["n_calibrated"] for f in rows)
     ratio = np.sqrt(sum(f["sq_err"] for f in rows) / max(sum(f["sq_std"] for f in rows), 1e-30))
     acc = sum(f["accepted_steps"] for f in rows) / max(1, sum(f["trial_steps"] for f in rows))
+    rejected = sum(f["trial_steps"] - f["accepted_steps"] for f in rows)
+    print(f"{label}: {rejected} rejected trial steps, {sum(f['trailing_rejections'] for f in rows)}"
+          " of them at the end of a window (its last descent's stop)")  # fmt: skip
     maha = sum(f["mahalanobis"] for f in rows)
     dof = sum(f["n"] for f in rows)
     print(

@@ -48,6 +48,7 @@ from inverse.posterior import (
     WeakDirections,
     at_bound,
     block_fit,
+    hessian_covariance,
     identifiability,
     laplace_covariance,
     measured_curvature_covariance,
@@ -133,6 +134,12 @@ class GNConfig:
         +-``curvature_step`` posterior std (second differences of Phi; 2 runs per direction)
         instead of from ``J^T J`` (:func:`inverse.posterior.measured_curvature_covariance`);
         0 directions = the Gauss-Newton Laplace posterior.
+    hessian_max_variables : when the posterior has at most this many variables (parameters
+        and nuisances), it takes the whole Hessian of Phi instead: central differences of the
+        gradient at +-``curvature_step`` posterior std along every Gauss-Newton eigendirection
+        (a full run and a Jacobian at each: 2 Jacobians per variable). J^T J misses the
+        residual-curvature term in combinations of directions too, not only along the weakest
+        (:func:`inverse.posterior.hessian_covariance`). 0 = never.
     """
 
     fd_step: float = 2e-4
@@ -163,6 +170,7 @@ class GNConfig:
     n_weak_directions: int = 5
     curvature_directions: int = 0
     curvature_step: float = 1.0
+    hessian_max_variables: int = 0
 
     def __post_init__(self):
         def need(ok: bool, key: str, allowed: str):
@@ -182,7 +190,7 @@ class GNConfig:
         for key in (
             "max_iterations", "max_rejections", "max_swap_rounds", "n_weak_directions",
             "multistart_starts", "multistart_iterations", "polish_directions", "polish_rounds",
-            "curvature_directions",
+            "curvature_directions", "hessian_max_variables",
         ):  # fmt: skip
             v = getattr(self, key)
             need(isinstance(v, int) and v >= 0, key, "an integer >= 0")
@@ -553,30 +561,47 @@ class _Window:
         curvature along the ``curvature_directions`` weakest directions measured by full runs
         (see GNConfig)."""
         cov_gn = laplace_covariance(J, self.scale)
-        k = self.cfg.curvature_directions
+        whole = self.scale.size <= self.cfg.hessian_max_variables
+        k = self.scale.size if whole else self.cfg.curvature_directions
         if not k or self.static:
             return cov_gn, None
         z0 = self.z_of(s)
         room = np.minimum(self.hi - z0, z0 - self.lo)  # both probes inside the bounds
         inside = room > 1e-3 * (self.hi - self.lo)  # at a bound: flagged, not probed
         v, lam = weakest_hessian_directions(J, self.scale, k, among=inside)
+        nominal = self.cfg.curvature_step / np.sqrt(lam)  # scaled units
         steps, probes = [], []
         for d in range(v.shape[1]):
             dz = self.scale * v[:, d]
-            t = self.cfg.curvature_step / np.sqrt(lam[d])  # scaled units
             moving = np.abs(dz) > 0
-            t = min(t, 0.999 * float(np.min(room[moving] / np.abs(dz[moving]), initial=np.inf)))
-            steps.append(t)
-            probes += [z0 + t * dz, z0 - t * dz]
+            limit = float(np.min(room[moving] / np.abs(dz[moving]), initial=np.inf))
+            steps.append(min(nominal[d], 0.999 * limit))
+            probes += [z0 + steps[-1] * dz, z0 - steps[-1] * dz]
         states = self.full_runs(*zip(*[self.split(s, z) for z in probes], strict=True))
+        steps = np.array(steps)
+        probed = steps > 0.1 * nominal
+        if whole:  # H v from central differences of the gradient (a Jacobian at each probe)
+            hv = np.zeros((self.scale.size, v.shape[1]))
+            for d in np.flatnonzero(probed):
+                gp, gm = (self.half_gradient(t) for t in states[2 * d : 2 * d + 2])
+                hv[:, d] = (gp - gm) / (2.0 * steps[d])
+            cov, measured = hessian_covariance(J, self.scale, v[:, probed], hv[:, probed])
+            full = lam.copy()
+            full[probed] = measured
+            return cov, MeasuredCurvature(v, lam, full, steps * np.sqrt(lam), cov_gn, "hessian")
         measured = lam.copy()
         for d, t in enumerate(steps):
             a = 0.5 * (states[2 * d].objective + states[2 * d + 1].objective) - s.objective
-            if t > 0.1 * self.cfg.curvature_step / np.sqrt(lam[d]) and np.isfinite(a):
+            if probed[d] and np.isfinite(a):
                 measured[d] = a / t**2
-        step_std = np.array(steps) * np.sqrt(lam)
         cov = measured_curvature_covariance(J, self.scale, v, measured)
-        return cov, MeasuredCurvature(v, lam, np.maximum(measured, 1.0), step_std, cov_gn)
+        measured = np.maximum(measured, 1.0)
+        return cov, MeasuredCurvature(v, lam, measured, steps * np.sqrt(lam), cov_gn)
+
+    def half_gradient(self, s: _State) -> np.ndarray:
+        """Half the gradient of Phi at ``s`` in prior-scaled variables (one Jacobian batch)."""
+        js = self.jacobian(s) * self.scale
+        return js.T @ s.residual_w + (self.z_of(s) - self.mean) / self.scale
 
     def misfit(self, s: _State) -> float:
         """chi2 per data point at ``s`` (about chi2/nu when the data outnumber the unknowns)."""

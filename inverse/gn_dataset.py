@@ -92,7 +92,9 @@ def gn_dataset(
     cv = result.curvature
     if cv is not None:  # the curvature along the weakest directions measured by full runs
         data["posterior_std"][2]["long_name"] = (
-            "posterior std (Laplace, curvature along the weakest directions measured)"
+            "posterior std (Laplace, the whole Hessian of Phi measured)"
+            if cv.method == "hessian"
+            else "posterior std (Laplace, curvature along the weakest directions measured)"
         )
         gn_std = np.sqrt(np.diag(cv.covariance_gauss_newton))[:n]
         data["posterior_std_gauss_newton"] = (

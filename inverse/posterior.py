@@ -25,6 +25,7 @@ __all__ = [
     "WeakDirections",
     "at_bound",
     "block_fit",
+    "hessian_covariance",
     "laplace_covariance",
     "measured_curvature_covariance",
     "weakest_hessian_directions",
@@ -72,9 +73,11 @@ class MeasuredCurvature:
 
     directions : (p, k) orthonormal, in prior-scaled variables (parameters then nuisances).
     gauss_newton, measured : (k,) curvature ``v^T H v`` (H = half the Hessian of Phi, scaled
-        variables; 1 = the prior's alone) from ``J^T J`` and from second differences of Phi.
+        variables; 1 = the prior's alone) from ``J^T J`` and measured.
     step : (k,) the probe step in posterior std (GN) along each direction.
     covariance_gauss_newton : (p, p) the Laplace covariance from ``J^T J`` alone.
+    method : ``directions`` (second differences of Phi along the weakest directions) or
+        ``hessian`` (the whole Hessian from central differences of the gradient).
     """
 
     directions: np.ndarray
@@ -82,6 +85,7 @@ class MeasuredCurvature:
     measured: np.ndarray
     step: np.ndarray
     covariance_gauss_newton: np.ndarray
+    method: str = "directions"
 
     @property
     def ratio(self) -> np.ndarray:
@@ -104,6 +108,29 @@ def measured_curvature_covariance(
     w, u = np.linalg.eigh(0.5 * (h + h.T))
     cov = (u / np.maximum(w, 1e-12)) @ u.T
     return s[:, None] * cov * s[None, :]
+
+
+def hessian_covariance(
+    jacobian_w: np.ndarray, prior_std: np.ndarray, directions: np.ndarray, hessian_v: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(p, p) covariance from the measured Hessian of Phi in the span of ``directions``.
+
+    directions : (p, k) orthonormal (scaled variables); hessian_v : (p, k) the measured products
+    ``H v`` (half the Hessian of Phi, scaled). In that span H is ``V sym(V^T H V) V^T``; outside
+    it (variables at a bound) and across, Gauss-Newton's. Eigenvalues are floored at 1 (the
+    prior's: the posterior is never wider than the prior). Returns (covariance, the measured
+    ``v^T H v`` per direction)."""
+    s = np.asarray(prior_std, dtype=float)
+    js = np.asarray(jacobian_w, dtype=float) * s
+    h = js.T @ js + np.eye(s.size)
+    v = np.asarray(directions, dtype=float)
+    m = v.T @ np.asarray(hessian_v, dtype=float)
+    m = 0.5 * (m + m.T)
+    p_out = np.eye(s.size) - v @ v.T  # the complement keeps Gauss-Newton's blocks
+    h = p_out @ h @ p_out + p_out @ h @ v @ v.T + v @ v.T @ h @ p_out + v @ m @ v.T
+    w, u = np.linalg.eigh(0.5 * (h + h.T))
+    cov = (u / np.maximum(w, 1.0)) @ u.T
+    return s[:, None] * cov * s[None, :], np.diag(m).copy()
 
 
 def identifiability(covariance: np.ndarray, prior_std: np.ndarray) -> np.ndarray:

@@ -73,8 +73,11 @@ FE_GN_DEFAULTS = {
     "chi2_tol": 0.05,
     "max_rejections": 4,
     # the posterior's curvature along the 4 weakest directions from full runs at +-1 std:
-    # J^T J overstates it there (0.4-0.9 of it measured; docs/gauss-newton.md, calibration)
+    # J^T J overstates it there (0.4-0.9 of it measured; docs/gauss-newton.md, calibration);
+    # and up to 24 variables (a one-span window and its nuisances) the whole Hessian of Phi from
+    # gradient differences (2 Jacobians per variable): J^T J also errs in combinations
     "curvature_directions": 4,
+    "hessian_max_variables": 24,
 }
 
 

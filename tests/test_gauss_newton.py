@@ -489,3 +489,10 @@ def test_measured_curvature_is_the_exact_hessian_of_a_nonlinear_toy():
     assert np.max(np.abs(cv.ratio - 1.0)) > 0.2  # J^T J was wrong there: the test can fail
     # and the covariance is the measured one, not Gauss-Newton's
     assert not np.allclose(res.covariance, cv.covariance_gauss_newton, rtol=0.05)
+    # the whole Hessian (gradient differences along every direction): its inverse
+    whole = GNConfig(**{**cfg.to_dict(), "hessian_max_variables": len(par)})
+    res = identify_gn(prob, SerialEvaluator(toy), config=whole)
+    assert res.curvature.method == "hessian"
+    np.testing.assert_allclose(res.theta, th, rtol=0, atol=1e-9)
+    want = np.linalg.inv(h_u) * np.outer(par.prior_std, par.prior_std)
+    np.testing.assert_allclose(res.covariance, want, rtol=0.02, atol=0.02 * np.abs(want).max())

@@ -38,6 +38,10 @@ def test_gn_recovers_the_droppers_from_force_and_survey(tmp_path):
         assert ds.posterior_std.attrs["units"] == "m"
         assert ds.attrs["catenary_kind"] == "identify-gn"
         assert np.all(ds.posterior_std.values < ds.prior_std.values)
+        # the posterior from the measured Hessian of Phi (FE default for a one-span window)
+        assert ds.curvature_ratio.size == 16 + 3  # every parameter and nuisance direction
+        assert np.all(np.isfinite(ds.curvature_ratio.values) & (ds.curvature_ratio.values > 0))
+        assert ds.posterior_std_gauss_newton.attrs["units"] == "m"
     png = tmp_path / "gn.png"
     assert main(["plot", str(out), "--out", str(png)]) == 0
     assert png.stat().st_size > 20_000

@@ -7,6 +7,7 @@ import numpy as np
 from inverse.posterior import (
     at_bound,
     block_fit,
+    hessian_covariance,
     identifiability,
     laplace_covariance,
     measured_curvature_covariance,
@@ -102,3 +103,24 @@ def test_weak_directions_among_some_variables_leave_the_others_still():
     js = (J * s)[:, among]
     w = np.linalg.eigvalsh(js.T @ js + np.eye(3))
     np.testing.assert_allclose(lam, w[:2], rtol=1e-12)
+
+
+def test_hessian_covariance_is_the_inverse_of_the_measured_hessian():
+    rng = np.random.default_rng(2)
+    J = rng.normal(size=(25, 4)) * np.array([3e4, 1e4, 3e3, 1e3])
+    s = np.full(4, 0.0125)
+    v, _ = weakest_hessian_directions(J, s, 4)
+    js = J * s
+    h_gn = js.T @ js + np.eye(4)
+    cov, m = hessian_covariance(J, s, v, h_gn @ v)  # measured = Gauss-Newton's: Laplace
+    np.testing.assert_allclose(cov, laplace_covariance(J, s), rtol=1e-8, atol=1e-16)
+    e = rng.normal(size=(4, 4))
+    h = h_gn + 0.3 * np.min(np.linalg.eigvalsh(h_gn)) * (e + e.T) / 4  # a residual-curvature term
+    cov, m = hessian_covariance(J, s, v, h @ v)
+    np.testing.assert_allclose(cov / np.outer(s, s), np.linalg.inv(h), rtol=1e-8)
+    np.testing.assert_allclose(m, np.einsum("ik,ij,jk->k", v, h, v), rtol=1e-12)
+    # in the span of two directions only: the complement and the cross terms stay Gauss-Newton's
+    cov2, _ = hessian_covariance(J, s, v[:, :2], h @ v[:, :2])
+    q = v[:, :2] @ v[:, :2].T
+    want = h_gn - q @ h_gn @ q + q @ h @ q
+    np.testing.assert_allclose(cov2 / np.outer(s, s), np.linalg.inv(want), rtol=1e-8)

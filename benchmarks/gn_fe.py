@@ -326,30 +326,28 @@ def cmd_nuisance(args, config) -> None:
               f" {fa['mean_std_mm']:.3f} mm")  # fmt: skip
 
 
-def _half_gradient(win, s0, z) -> np.ndarray:
-    """Half the gradient of Phi at ``z`` in prior-scaled variables (a full run and a Jacobian)."""
-    (st,) = win.full_runs(*zip(win.split(s0, z), strict=True))
-    return (win.jacobian(st) * win.scale).T @ st.residual_w + (z - win.mean) / win.scale
-
-
 def cmd_posterior(args, config) -> None:
     """At the estimates of ``worth``'s runs (``gn-both-SEED.nc`` in ``--work``), the posterior
-    three ways: Gauss-Newton's J^T J; its curvature along the 4 weakest directions measured by
-    second differences of Phi (the FE default, ``curvature_directions``); the Hessian of Phi in
-    every direction from central differences of the gradient at +-1 posterior std (2 Jacobians
-    per direction). Also Phi on the line from the estimate to the truth against the quadratic."""
+    three ways: Gauss-Newton's J^T J; the Hessian of Phi measured in the span of the 4 weakest
+    directions (``curvature_directions = 4``, ``hessian_max_variables = 0``: 8 Jacobians); the
+    Hessian measured in every direction (``hessian_max_variables``: 2 Jacobians per variable).
+    Also Phi on the line from the estimate to the truth against J^T J's quadratic."""
     import xarray as xr
 
     from inverse.evaluator import SerialEvaluator
-    from inverse.gauss_newton import _Window
+    from inverse.gauss_newton import GNConfig, _Window
     from inverse.replay import ReplayingEvaluator
     from problem.gn import build_gn, gn_run_config
     from problem.spec import IdentificationSpec, Observation
 
     fspec, setup = _setup(args.cache_dir)
     work = Path(args.work)
-    cfg = gn_run_config(config)
-    tot: dict[str, list] = {"gauss-newton": [], "measured-4": [], "hessian-all": []}
+    base = gn_run_config(config).to_dict()
+    variants = {
+        "directions-4": GNConfig(**{**base, "curvature_directions": 4, "hessian_max_variables": 0}),
+        "hessian": GNConfig(**{**base, "hessian_max_variables": 10_000}),
+    }
+    tot: dict[str, list] = {"gauss-newton": [], **{k: [] for k in variants}}
     for seed in args.seeds:
         ref, sv = _reference(work, setup, seed, args.force_std, args.draw, args.survey,
                              args.survey_std)  # fmt: skip
@@ -360,27 +358,18 @@ def cmd_posterior(args, config) -> None:
             theta, q = ds.estimate.values[:n].copy(), ds.nuisance_estimate.values.copy()
             ok = ds.identifiability.values[:n] >= 0.5
         ev = ReplayingEvaluator(SerialEvaluator(gn.forward_factory.build()))
-        win = _Window(gn.problem, ev, cfg, np.arange(n))
-        sc = win.scale
         t0 = time.perf_counter()
-        (s0,) = win.full_runs([theta], [q])
-        J = win.jacobian(s0)
+        covs, ratios = {}, {}
+        for label, cfg in variants.items():
+            win = _Window(gn.problem, ev, cfg, np.arange(n))
+            (s0,) = win.full_runs([theta], [q])
+            J = win.jacobian(s0)
+            covs[label], cv = win.posterior(s0, J)
+            ratios[label] = np.round(cv.ratio[:4], 2).tolist()
+        covs = {"gauss-newton": cv.covariance_gauss_newton, **covs}
+        sc = win.scale
         js = J * sc
         h_gn = js.T @ js + np.eye(sc.size)
-        cov_m, cv = win.posterior(s0, J)
-        lam, vec = np.linalg.eigh(h_gn)
-
-        z0 = win.z_of(s0)
-        y = np.empty_like(h_gn)
-        for k in range(sc.size):  # Hessian-vector products at +-1 posterior std
-            t = 1.0 / np.sqrt(lam[k])
-            dz = t * sc * vec[:, k]
-            gp, gm = _half_gradient(win, s0, z0 + dz), _half_gradient(win, s0, z0 - dz)
-            y[:, k] = (gp - gm) / (2 * t)
-        m = vec.T @ y
-        h_all = vec @ (0.5 * (m + m.T)) @ vec.T
-        w, u = np.linalg.eigh(h_all)
-        cov_h = sc[:, None] * ((u / np.maximum(w, 1e-12)) @ u.T) * sc[None, :]
         e = theta - gn.truth
         line = []
         for t in (0.25, 0.5, 0.75, 1.0):
@@ -389,13 +378,12 @@ def cmd_posterior(args, config) -> None:
         quad = float((e / sc[:n]) @ h_gn[:n, :n] @ (e / sc[:n]))
         wall = time.perf_counter() - t0
         print(
-            f"seed {seed}: curvature ratio along the 4 weakest directions (measured / J^T J) "
-            f"{np.round(cv.ratio, 2).tolist()}; Phi from the estimate towards the truth at "
+            f"seed {seed}: measured / J^T J curvature along the 4 weakest directions {ratios}; "
+            f"Phi from the estimate towards the truth at "
             f"t = 0.25, 0.5, 0.75, 1: {', '.join(f'{v:.2f}' for v in line)} (J^T J quadratic: "
             f"{', '.join(f'{quad * t * t:.1f}' for t in (0.25, 0.5, 0.75, 1.0))}); {wall:.0f} s"
         )
-        for label, cov in (("gauss-newton", cv.covariance_gauss_newton), ("measured-4", cov_m),
-                           ("hessian-all", cov_h)):  # fmt: skip
+        for label, cov in covs.items():
             std = np.sqrt(np.diag(cov))[:n]
             f = (int(np.sum(np.abs(e[ok]) <= 1.96 * std[ok])), int(ok.sum()),
                  float(np.sum(e[ok] ** 2)), float(np.sum(std[ok] ** 2)),

@@ -51,7 +51,6 @@ from inverse.posterior import (
     hessian_covariance,
     identifiability,
     laplace_covariance,
-    measured_curvature_covariance,
     weakest_directions,
     weakest_hessian_directions,
 )
@@ -128,18 +127,15 @@ class GNConfig:
         records' filter; :mod:`inverse.gn_continuation`); () = none. With pair_means_first,
         these stages fit pair means too.
     n_weak_directions : weakest directions reported.
-    curvature_directions, curvature_step : the posterior at the solution (the last window, or
-        the joint posterior of all windows) takes the curvature of Phi along its
-        ``curvature_directions`` weakest Gauss-Newton directions from full runs at
-        +-``curvature_step`` posterior std (second differences of Phi; 2 runs per direction)
-        instead of from ``J^T J`` (:func:`inverse.posterior.measured_curvature_covariance`);
-        0 directions = the Gauss-Newton Laplace posterior.
-    hessian_max_variables : when the posterior has at most this many variables (parameters
-        and nuisances), it takes the whole Hessian of Phi instead: central differences of the
-        gradient at +-``curvature_step`` posterior std along every Gauss-Newton eigendirection
-        (a full run and a Jacobian at each: 2 Jacobians per variable). J^T J misses the
-        residual-curvature term in combinations of directions too, not only along the weakest
-        (:func:`inverse.posterior.hessian_covariance`). 0 = never.
+    curvature_directions, curvature_step, hessian_max_variables : the posterior at the solution
+        (the last window's, or the joint one of all windows) takes the Hessian of Phi in the
+        span of its ``curvature_directions`` weakest Gauss-Newton directions from central
+        differences of the gradient at +-``curvature_step`` posterior std along each (a full
+        run and a Jacobian at each probe: 2 Jacobians per direction; the cross terms with the
+        other directions stay J^T J's), or in every direction when the posterior has at most
+        ``hessian_max_variables`` variables (parameters and nuisances). J^T J leaves out the
+        residual-curvature term, not small where the data are weak
+        (:func:`inverse.posterior.hessian_covariance`). 0 directions = J^T J's Laplace posterior.
     """
 
     fd_step: float = 2e-4
@@ -557,9 +553,8 @@ class _Window:
         return s, J
 
     def posterior(self, s: _State, J: np.ndarray) -> tuple[np.ndarray, MeasuredCurvature | None]:
-        """Covariance of (free parameters, nuisances) at ``s``: the Laplace posterior, its
-        curvature along the ``curvature_directions`` weakest directions measured by full runs
-        (see GNConfig)."""
+        """Covariance of (free parameters, nuisances) at ``s``: the Laplace posterior with the
+        Hessian of Phi measured in the span of the weakest directions (see GNConfig)."""
         cov_gn = laplace_covariance(J, self.scale)
         whole = self.scale.size <= self.cfg.hessian_max_variables
         k = self.scale.size if whole else self.cfg.curvature_directions
@@ -580,23 +575,15 @@ class _Window:
         states = self.full_runs(*zip(*[self.split(s, z) for z in probes], strict=True))
         steps = np.array(steps)
         probed = steps > 0.1 * nominal
-        if whole:  # H v from central differences of the gradient (a Jacobian at each probe)
-            hv = np.zeros((self.scale.size, v.shape[1]))
-            for d in np.flatnonzero(probed):
-                gp, gm = (self.half_gradient(t) for t in states[2 * d : 2 * d + 2])
-                hv[:, d] = (gp - gm) / (2.0 * steps[d])
-            cov, measured = hessian_covariance(J, self.scale, v[:, probed], hv[:, probed])
-            full = lam.copy()
-            full[probed] = measured
-            return cov, MeasuredCurvature(v, lam, full, steps * np.sqrt(lam), cov_gn, "hessian")
-        measured = lam.copy()
-        for d, t in enumerate(steps):
-            a = 0.5 * (states[2 * d].objective + states[2 * d + 1].objective) - s.objective
-            if probed[d] and np.isfinite(a):
-                measured[d] = a / t**2
-        cov = measured_curvature_covariance(J, self.scale, v, measured)
-        measured = np.maximum(measured, 1.0)
-        return cov, MeasuredCurvature(v, lam, measured, steps * np.sqrt(lam), cov_gn)
+        hv = np.zeros((self.scale.size, v.shape[1]))  # H v: central differences of the gradient
+        for d in np.flatnonzero(probed):
+            gp, gm = (self.half_gradient(t) for t in states[2 * d : 2 * d + 2])
+            hv[:, d] = (gp - gm) / (2.0 * steps[d])
+        cov, measured = hessian_covariance(J, self.scale, v[:, probed], hv[:, probed])
+        full = lam.copy()
+        full[probed] = measured
+        method = "hessian" if whole else "directions"
+        return cov, MeasuredCurvature(v, lam, full, steps * np.sqrt(lam), cov_gn, method)
 
     def half_gradient(self, s: _State) -> np.ndarray:
         """Half the gradient of Phi at ``s`` in prior-scaled variables (one Jacobian batch)."""

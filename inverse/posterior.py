@@ -27,7 +27,6 @@ __all__ = [
     "block_fit",
     "hessian_covariance",
     "laplace_covariance",
-    "measured_curvature_covariance",
     "weakest_hessian_directions",
     "identifiability",
     "weakest_directions",
@@ -73,11 +72,11 @@ class MeasuredCurvature:
 
     directions : (p, k) orthonormal, in prior-scaled variables (parameters then nuisances).
     gauss_newton, measured : (k,) curvature ``v^T H v`` (H = half the Hessian of Phi, scaled
-        variables; 1 = the prior's alone) from ``J^T J`` and measured.
+        variables; 1 = the prior's alone) from ``J^T J`` and from the measured Hessian.
     step : (k,) the probe step in posterior std (GN) along each direction.
     covariance_gauss_newton : (p, p) the Laplace covariance from ``J^T J`` alone.
-    method : ``directions`` (second differences of Phi along the weakest directions) or
-        ``hessian`` (the whole Hessian from central differences of the gradient).
+    method : ``directions`` (the Hessian in the span of the weakest directions) or ``hessian``
+        (in every direction).
     """
 
     directions: np.ndarray
@@ -91,23 +90,6 @@ class MeasuredCurvature:
     def ratio(self) -> np.ndarray:
         """(k,) measured / Gauss-Newton curvature (below 1: wider than GN's Laplace)."""
         return self.measured / self.gauss_newton
-
-
-def measured_curvature_covariance(
-    jacobian_w: np.ndarray, prior_std: np.ndarray, directions: np.ndarray, measured: np.ndarray
-) -> np.ndarray:
-    """(p, p) covariance whose curvature along ``directions`` (scaled, see
-    :func:`weakest_hessian_directions`) is ``measured`` (floored at 1, the prior's: a direction
-    whose measured curvature is lower than the prior's says the data add nothing there)."""
-    s = np.asarray(prior_std, dtype=float)
-    js = np.asarray(jacobian_w, dtype=float) * s
-    h = js.T @ js + np.eye(s.size)
-    v = np.asarray(directions, dtype=float)
-    now = np.einsum("ik,ij,jk->k", v, h, v)
-    h = h + (v * (np.maximum(np.asarray(measured, dtype=float), 1.0) - now)) @ v.T
-    w, u = np.linalg.eigh(0.5 * (h + h.T))
-    cov = (u / np.maximum(w, 1e-12)) @ u.T
-    return s[:, None] * cov * s[None, :]
 
 
 def hessian_covariance(

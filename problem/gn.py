@@ -72,10 +72,10 @@ FE_GN_DEFAULTS = {
     # forward's roughness (contact switching) decides, and each further trial is a wasted run
     "chi2_tol": 0.05,
     "max_rejections": 4,
-    # the posterior's curvature along the 4 weakest directions from full runs at +-1 std:
-    # J^T J overstates it there (0.4-0.9 of it measured; docs/gauss-newton.md, calibration);
-    # and up to 24 variables (a one-span window and its nuisances) the whole Hessian of Phi from
-    # gradient differences (2 Jacobians per variable): J^T J also errs in combinations
+    # the posterior from the Hessian of Phi measured (gradient differences at +-1 std) in the
+    # span of the 4 weakest directions, and in every direction up to 24 variables (a one-span
+    # window and its nuisances): J^T J misses the residual-curvature term where the data are
+    # weak (docs/gauss-newton.md, "The posterior's Hessian")
     "curvature_directions": 4,
     "hessian_max_variables": 24,
 }

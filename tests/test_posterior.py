@@ -10,7 +10,6 @@ from inverse.posterior import (
     hessian_covariance,
     identifiability,
     laplace_covariance,
-    measured_curvature_covariance,
     weakest_directions,
     weakest_hessian_directions,
 )
@@ -66,30 +65,6 @@ def test_chi2_per_block_has_nu_as_its_mean_for_a_linear_gaussian_problem():
 def test_at_bound_flags():
     flags = at_bound([0.025, 0.02499999, 0.0, -0.025, -0.02], [-0.025] * 5, [0.025] * 5)
     assert flags.tolist() == [True, True, False, True, False]
-
-
-def test_measured_curvature_replaces_gauss_newtons_along_the_weak_directions_only():
-    rng = np.random.default_rng(3)
-    J = rng.normal(size=(30, 5)) * np.array([3e4, 1e4, 3e3, 1e3, 3e2])
-    s = np.full(5, 0.0125)
-    v, lam = weakest_hessian_directions(J, s, 2)
-    assert lam[0] <= lam[1]
-    np.testing.assert_allclose(v.T @ v, np.eye(2), atol=1e-12)
-    # measured = Gauss-Newton's curvature: the Laplace covariance itself
-    cov = measured_curvature_covariance(J, s, v, lam)
-    np.testing.assert_allclose(cov, laplace_covariance(J, s), rtol=1e-9, atol=1e-15)
-    # a quarter of the curvature along the weakest direction: 4x its variance, the rest kept
-    cov = measured_curvature_covariance(J, s, v, lam * np.array([0.25, 1.0]))
-    c_u = cov / np.outer(s, s)
-    assert abs(v[:, 0] @ c_u @ v[:, 0] * lam[0] - 4.0) < 1e-9
-    assert abs(v[:, 1] @ c_u @ v[:, 1] * lam[1] - 1.0) < 1e-9
-    js = J * s
-    w, u = np.linalg.eigh(js.T @ js + np.eye(5))
-    for k in range(2, 5):  # the strong directions keep their curvature
-        assert abs(u[:, k] @ np.linalg.inv(c_u) @ u[:, k] - w[k]) < 1e-6 * w[k]
-    # a measured curvature below the prior's is floored at the prior's (no wider than the prior)
-    cov = measured_curvature_covariance(J, s, v, np.array([0.1, lam[1]]))
-    assert abs(v[:, 0] @ (cov / np.outer(s, s)) @ v[:, 0] - 1.0) < 1e-9
 
 
 def test_weak_directions_among_some_variables_leave_the_others_still():

@@ -579,7 +579,7 @@ class _Window:
         for d in np.flatnonzero(probed):
             gp, gm = (self.half_gradient(t) for t in states[2 * d : 2 * d + 2])
             hv[:, d] = (gp - gm) / (2.0 * steps[d])
-        cov, measured = hessian_covariance(J, self.scale, v[:, probed], hv[:, probed])
+        cov, measured = hessian_covariance(J, self.scale, v[:, probed], hv[:, probed], inside)
         full = lam.copy()
         full[probed] = measured
         method = "hessian" if whole else "directions"

@@ -93,25 +93,38 @@ class MeasuredCurvature:
 
 
 def hessian_covariance(
-    jacobian_w: np.ndarray, prior_std: np.ndarray, directions: np.ndarray, hessian_v: np.ndarray
+    jacobian_w: np.ndarray,
+    prior_std: np.ndarray,
+    directions: np.ndarray,
+    hessian_v: np.ndarray,
+    among: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(p, p) covariance from the measured Hessian of Phi in the span of ``directions``.
 
-    directions : (p, k) orthonormal (scaled variables); hessian_v : (p, k) the measured products
-    ``H v`` (half the Hessian of Phi, scaled). In that span H is ``V sym(V^T H V) V^T``; outside
-    it (variables at a bound) and across, Gauss-Newton's. Eigenvalues are floored at 1 (the
-    prior's: the posterior is never wider than the prior). Returns (covariance, the measured
-    ``v^T H v`` per direction)."""
+    directions : (p, k) orthonormal (scaled variables), zero outside ``among``; hessian_v :
+    (p, k) the measured products ``H v`` (half the Hessian of Phi, scaled). Among the variables
+    ``among`` (default all) H is ``V sym(V^T H V) V^T`` in that span and Gauss-Newton's outside
+    it and across, with eigenvalues floored at 1 (the prior's: never wider than the prior). A
+    variable outside ``among`` (at a bound) keeps its Gauss-Newton variance and is uncorrelated
+    with the others: a posterior conditional on the bound (mixing J^T J's cross terms with a
+    measured block can make H indefinite). Returns (covariance, measured ``v^T H v``)."""
     s = np.asarray(prior_std, dtype=float)
     js = np.asarray(jacobian_w, dtype=float) * s
     h = js.T @ js + np.eye(s.size)
-    v = np.asarray(directions, dtype=float)
-    m = v.T @ np.asarray(hessian_v, dtype=float)
+    keep = np.ones(s.size, bool) if among is None else np.asarray(among, dtype=bool)
+    v = np.asarray(directions, dtype=float)[keep]
+    m = v.T @ np.asarray(hessian_v, dtype=float)[keep]
     m = 0.5 * (m + m.T)
-    p_out = np.eye(s.size) - v @ v.T  # the complement keeps Gauss-Newton's blocks
-    h = p_out @ h @ p_out + p_out @ h @ v @ v.T + v @ v.T @ h @ p_out + v @ m @ v.T
-    w, u = np.linalg.eigh(0.5 * (h + h.T))
-    cov = (u / np.maximum(w, 1.0)) @ u.T
+    hk = h[np.ix_(keep, keep)]
+    q = v @ v.T
+    out = np.eye(q.shape[0]) - q  # the complement keeps Gauss-Newton's blocks
+    hk = out @ hk @ out + out @ hk @ q + q @ hk @ out + v @ m @ v.T
+    w, u = np.linalg.eigh(0.5 * (hk + hk.T))
+    cov = np.zeros_like(h)
+    cov[np.ix_(keep, keep)] = (u / np.maximum(w, 1.0)) @ u.T
+    if not keep.all():
+        gn = np.linalg.inv(h)
+        cov[~keep, ~keep] = np.diag(gn)[~keep]
     return s[:, None] * cov * s[None, :], np.diag(m).copy()
 
 

@@ -99,3 +99,19 @@ def test_hessian_covariance_is_the_inverse_of_the_measured_hessian():
     q = v[:, :2] @ v[:, :2].T
     want = h_gn - q @ h_gn @ q + q @ h @ q
     np.testing.assert_allclose(cov2 / np.outer(s, s), np.linalg.inv(want), rtol=1e-8)
+
+
+def test_a_variable_at_a_bound_keeps_its_gauss_newton_variance_uncorrelated():
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(25, 4)) * np.array([3e4, 1e4, 3e3, 1e3])
+    s = np.full(4, 0.0125)
+    among = np.array([True, True, True, False])
+    v, _ = weakest_hessian_directions(J, s, 3, among=among)
+    js = J * s
+    h = js.T @ js + np.eye(4)
+    cov, _ = hessian_covariance(J, s, v, 0.5 * (h @ v), among)  # half the curvature inside
+    gn = laplace_covariance(J, s)
+    assert abs(cov[3, 3] - gn[3, 3]) < 1e-12 and np.all(cov[3, :3] == 0.0)
+    inside = np.linalg.inv(h[:3, :3]) * 2.0 * 0.0125**2  # h halved among the free three
+    np.testing.assert_allclose(cov[:3, :3], inside, rtol=1e-8)
+    assert np.all(np.linalg.eigvalsh(cov) > 0)

@@ -67,11 +67,6 @@ FE_GN_DEFAULTS = {
     "max_swap_rounds": 6,
     "polish_directions": 4,
     "polish_rounds": 3,
-    # a descent ends when the linear model promises less than 0.05 of Phi (a move of about
-    # 0.2 posterior std), or after 4 rejected trials in a row (damping x1024): below that the
-    # forward's roughness (contact switching) decides, and each further trial is a wasted run
-    "chi2_tol": 0.05,
-    "max_rejections": 4,
     # the posterior from the Hessian of Phi measured (gradient differences at +-1 std) in the
     # span of the 4 weakest directions, and in every direction up to 24 variables (a one-span
     # window and its nuisances): J^T J misses the residual-curvature term where the data are

@@ -16,7 +16,7 @@ import xarray as xr
 
 from catenary.cli import main
 from tests.conftest import FE_F_MAX_HZ
-from tests.test_line_run import CONFIG
+from tests.test_line_run import two_a4_sections
 from tests.test_slurm_cluster import ROOT, _slurm_up, needs_slurm
 
 
@@ -26,21 +26,7 @@ def test_line_sections_as_slurm_jobs(fe_reference, tmp_path):
     from tests.test_prefect_crash import BIN, Server
 
     assert _slurm_up()
-    _, cache, ref3 = fe_reference
-    ref4 = tmp_path / "s2.nc"
-    argv = ["synth", "ca220-small", "--seed", "4", "--dropper-spans", "3:3"]
-    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(ref4)]
-    assert main(argv) == 0
-    (tmp_path / "a4.toml").write_text(CONFIG)
-    manifest = tmp_path / "line.toml"
-    manifest.write_text(
-        '[line]\nname = "slurm line"\noverlap_spans = 1\n'
-        + "".join(
-            f'[[section]]\nname = "{n}"\ncase = "ca220-small"\nrecords = ["{r}"]\n'
-            'algorithm = "A4"\nconfig = "a4.toml"\n'
-            for n, r in (("s1", ref3), ("s2", ref4))
-        )
-    )
+    manifest, opts = two_a4_sections(fe_reference, tmp_path, "slurm line")
     # one rank per job, so that the two section jobs fit the 2-core node at once
     job_vars = {"ntasks": 1, "time_limit": "00:10:00", "job_name": "catenary-test-section",
                 "python": sys.executable, "workdir": str(ROOT)}  # fmt: skip
@@ -51,7 +37,6 @@ def test_line_sections_as_slurm_jobs(fe_reference, tmp_path):
         "    entrypoint: flows/identify.py:identify_flow\n"
         f"    work_pool: {{name: test-slurm, job_variables: {json.dumps(job_vars)}}}\n"
     )
-    opts = {"f_max": FE_F_MAX_HZ, "cache_dir": str(cache)}
     out = tmp_path / "line.nc"
     params = {
         "manifest": str(manifest),
@@ -85,7 +70,7 @@ def test_line_sections_as_slurm_jobs(fe_reference, tmp_path):
         assert f"job {j} ended with exit code 0" in worker_log
     direct = tmp_path / "direct.nc"
     argv = ["line", str(manifest), "--out", str(direct), "--f-max", str(FE_F_MAX_HZ)]
-    assert main([*argv, "--cache-dir", str(cache)]) == 0
+    assert main([*argv, "--cache-dir", opts["cache_dir"]]) == 0
     with xr.open_dataset(out) as a, xr.open_dataset(direct) as b:
         assert list(a.section_status.values) == ["finished", "finished"]
         np.testing.assert_allclose(a.estimate.values, b.estimate.values, rtol=0, atol=1e-9)

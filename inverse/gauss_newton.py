@@ -940,11 +940,14 @@ def gn_result(
     cov = np.diag(prior_std**2)
     idx = np.concatenate([free, n_par + np.arange(n_q)])
     cov[np.ix_(idx, idx)] = cov_free
+    # the fitted degrees of freedom are those of the linearised fit, J C_GN J^T: with a measured
+    # Hessian (wider than J^T J along some directions) its trace could exceed a block's size
+    cov_fit = cov_free if curvature is None else curvature.covariance_gauss_newton
+    fit = block_fit(J, residual_w, difference, cov_fit, obs.block_slices)
     if curvature is not None:  # its Gauss-Newton covariance over all quantities, as ``cov``
         cov_gn = np.diag(prior_std**2)
         cov_gn[np.ix_(idx, idx)] = curvature.covariance_gauss_newton
         curvature = replace(curvature, covariance_gauss_newton=cov_gn)
-    fit = block_fit(J, residual_w, difference, cov_free, obs.block_slices)
     weak = weakest_directions(cov[:n_par, :n_par], par.prior_std, cfg.n_weak_directions)
     bounds = at_bound(
         np.concatenate([theta, nuisance]),

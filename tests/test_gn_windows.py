@@ -14,9 +14,8 @@ from inverse.evaluator import SerialEvaluator
 from inverse.gauss_newton import GNConfig, GNProblem, identify_gn
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
-from inverse.store import run_key
 from inverse.survey import Survey, SurveyObservation
-from problem.gn import gn_run_config
+from problem.gn import gn_journal, gn_run_config
 from problem.gn_windows import GNStep, GNWindowRun, gn_steps
 from tests.support.gn_toys import (
     DT,
@@ -76,7 +75,7 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     prob, (par, x, pts) = _problem()
     cfg = gn_run_config(CFG)  # the FE defaults too: continuation stages, multistart, polish
     assert cfg.cutoffs
-    key = run_key(base="toy-key", config=cfg.to_dict())
+    _, key = gn_journal(_gn(prob), cfg, tmp_path / "direct.nc")  # the key a CLI run would use
     direct = identify_gn(prob, SerialEvaluator(CausalToy(par, x, survey_points=pts)), config=cfg,
                          journal_dir=tmp_path / "direct.gn-journal", key=key)  # fmt: skip
     toy = CausalToy(par, x, survey_points=pts)

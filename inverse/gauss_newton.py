@@ -65,6 +65,7 @@ __all__ = [
     "GNResult",
     "JointPosterior",
     "WindowResult",
+    "align_nuisances",
     "gn_result",
     "identify_gn",
     "jacobian_at",
@@ -118,6 +119,10 @@ class GNConfig:
     static_first : with static data (surveys) and dynamic data (records), first fit the static
         data alone (static solves only, cheap, nearly linear), window by window, and start the
         fit of all data from there: a survey brings the start into the force's basin.
+    align_first : before the fits of the geometry to the records, fit the records' nuisances
+        (offset, shift, stretch) alone at the start geometry, on the records low-passed at the
+        lowest continuation cutoff (one full run: the nuisances' columns are analytic). A
+        record 0.3 m and 0.2 % off otherwise pulls the geometry into the exchanged-wire basin.
     pair_means_first : with dynamic data and twin-wire pairs, fit all data with each pair tied
         to its mean first (the half-differences kept from the previous stage; a linear
         reparametrisation, :mod:`inverse.gn_ties`), window by window, then free every
@@ -161,6 +166,7 @@ class GNConfig:
     window_size: int | None = None
     window_overlap: int = 0
     static_first: bool = True
+    align_first: bool = True
     pair_means_first: bool = False
     cutoffs: tuple[float, ...] = ()
     n_weak_directions: int = 5
@@ -793,6 +799,26 @@ def joint_posterior(
     return JointPosterior(J, s.residual_w, difference, cov, s.objective, curvature)
 
 
+def align_nuisances(
+    problem: GNProblem,
+    evaluator: Evaluator,
+    theta: np.ndarray,
+    nuisance: np.ndarray,
+    config: GNConfig | None = None,
+) -> np.ndarray:
+    """The records' nuisances fitted alone at ``theta`` (m), the geometry held (see
+    ``GNConfig.align_first``): one full run; returns the nuisance vector."""
+    cfg = replace(config or GNConfig(), swap_trials=False, multistart_starts=0, polish_directions=0)
+    obs = problem.observations
+    cuts = continuation_cutoffs(cfg.cutoffs, obs)
+    if cuts:
+        problem = GNProblem(problem.parameters, low_passed_observations(obs, cuts[0]))
+    win = _Window(problem, _as_replaying(evaluator, None), cfg, np.zeros(0, dtype=int))
+    (s,) = win.full_runs([np.asarray(theta, dtype=float)], [np.asarray(nuisance, dtype=float)])
+    s, _, _ = win.solve(s)
+    return s.nuisance
+
+
 def jacobian_at(
     problem: GNProblem,
     evaluator: Evaluator,
@@ -869,6 +895,9 @@ def identify_gn(
             w.stage = "static"
             windows.append(w)
             theta = w.theta
+    if cfg.align_first and obs.dynamic and obs.n_nuisance:
+        ev.use_journal(_window_journal(journal_dir, key, "align"))
+        q = align_nuisances(problem, ev, theta, q, cfg)
     stages = [(f"lowpass-{c:g}Hz", c) for c in continuation_cutoffs(cfg.cutoffs, obs)]
     if cfg.pair_means_first and par.pairs and obs.dynamic:
         stages.append(("pairs", None))

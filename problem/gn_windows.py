@@ -24,6 +24,7 @@ from inverse.gauss_newton import (
     GNProblem,
     GNResult,
     WindowResult,
+    align_nuisances,
     gn_result,
     joint_posterior,
     solve_window,
@@ -59,9 +60,11 @@ class GNStep:
     @property
     def task_name(self) -> str:
         """``window-03``, ``window-03-04`` (first and last span), ``static-window-03``,
-        ``joint-posterior``."""
+        ``align-records``, ``joint-posterior``."""
         if self.stage == "joint":
             return "joint-posterior"
+        if self.stage == "align":
+            return "align-records"
         a, b = self.spans[0], self.spans[-1]
         name = f"window-{a:02d}" if a == b else f"window-{a:02d}-{b:02d}"
         if self.stage == "lowpass":
@@ -82,6 +85,8 @@ def gn_steps(problem: GNProblem, cfg: GNConfig) -> list[GNStep]:
             "config: gn.pair_means_first: not available in the windowed (flow) run; "
             "use catenary identify without --flow, or set it to false"
         )
+    if cfg.align_first and obs.dynamic and obs.n_nuisance:
+        steps.append(GNStep("align", "align", tuple(sorted({s for w in plan for s in w}))))
     for c in continuation_cutoffs(cfg.cutoffs, obs):
         steps += [GNStep(f"lowpass-{c:g}Hz-w{k}", "lowpass", w, c) for k, w in enumerate(plan)]
     steps += [GNStep(f"w{k}", "all", w) for k, w in enumerate(plan)]
@@ -177,6 +182,18 @@ class GNWindowRun:
         par = problem.parameters
         if step.stage == "joint":
             record = self._joint(problem, t0, before_counts)
+        elif step.stage == "align":
+            q0 = self.nuisance
+            self.nuisance = align_nuisances(problem, self.ev, self.theta, q0, self.cfg)
+            run = self.ev.first_complete  # the one full run, at the start geometry
+            nu = np.array([sl.stop - sl.start for sl in obs.block_slices], dtype=float)
+            d0, d1 = (obs.predict(run, q) - obs.observed for q in (q0, self.nuisance))
+            record = {
+                "before": _fit_summary(obs, obs.whiten(d0), d0, nu),
+                "after": _fit_summary(obs, obs.whiten(d1), d1, nu),
+                "changed": [n.name for n in obs.nuisances], "max_change_m": 0.0,
+                "stop_reason": "records aligned",
+            }  # fmt: skip
         else:
             q_start = None if step.stage == "static" else self.nuisance
             theta_start = par.clip(self.theta)

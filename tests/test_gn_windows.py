@@ -55,16 +55,19 @@ def _gn(problem):
 def test_steps_follow_identify_gn_and_are_named_by_span():
     prob, _ = _problem()
     steps = gn_steps(prob, GNConfig(window_size=1))
-    assert [s.label for s in steps] == ["static-w0", "static-w1", "w0", "w1", "final"]
-    assert [s.task_name for s in steps] == ["static-window-01", "static-window-02", "window-01",
-                                            "window-02", "joint-posterior"]  # fmt: skip
-    assert [s.label for s in gn_steps(prob, GNConfig())] == ["static-w0", "w0"]
+    assert [s.label for s in steps] == ["static-w0", "static-w1", "align", "w0", "w1", "final"]
+    assert [s.task_name for s in steps] == ["static-window-01", "static-window-02",
+                                            "align-records", "window-01", "window-02",
+                                            "joint-posterior"]  # fmt: skip
+    assert [s.label for s in gn_steps(prob, GNConfig())] == ["static-w0", "align", "w0"]
+    assert [s.label for s in gn_steps(prob, GNConfig(align_first=False))] == ["static-w0", "w0"]
     assert GNStep("w0", "all", (3, 4)).task_name == "window-03-04"
     steps = gn_steps(prob, GNConfig(window_size=1, cutoffs=[5.0]))
-    assert [s.label for s in steps][2:4] == ["lowpass-5Hz-w0", "lowpass-5Hz-w1"]
-    assert steps[2].task_name == "lowpass-5Hz-window-01"
+    assert [s.label for s in steps][3:5] == ["lowpass-5Hz-w0", "lowpass-5Hz-w1"]
+    assert steps[3].task_name == "lowpass-5Hz-window-01"
     prob1, _ = _problem(survey=False)
-    assert [s.label for s in gn_steps(prob1, GNConfig(window_size=1))] == ["w0", "w1", "final"]
+    labels = [s.label for s in gn_steps(prob1, GNConfig(window_size=1))]
+    assert labels == ["align", "w0", "w1", "final"]
 
 
 def _run_all(run: GNWindowRun) -> list[dict]:
@@ -92,6 +95,9 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     # per step: the fit got better, counts add up to the run's, changed names are the span's
     for r in records[:-1]:
         assert r["after"]["chi2"] <= r["before"]["chi2"]
+        if r["name"] == "align-records":  # the records' nuisances alone
+            assert r["changed"] == [n.name for n in prob.observations.nuisances]
+            continue
         assert r["changed"] and all(f"s{r['spans'][0]:02d}" in n for n in r["changed"])
     names = [r["name"] for r in records]
     assert "lowpass-2Hz-window-01" in names and "lowpass-10Hz-window-02" in names
@@ -117,20 +123,21 @@ def test_a_failed_step_runs_again_from_its_journal(tmp_path):
     fresh_records = _run_all(fresh)
     crashing = CausalToy(par, x, fail_after=60)  # inside window 2
     run = GNWindowRun(_gn(prob), SerialEvaluator(crashing), CFG, tmp_path / "b.nc")
-    first = run.run_step(run.steps[0])
+    assert [s.label for s in run.steps[:3]] == ["align", "lowpass-2Hz-w0", "lowpass-2Hz-w1"]
+    done = sum(run.run_step(s)["counts"]["simulations"] for s in run.steps[:2])
     assert crashing.calls < 60
     with pytest.raises(RuntimeError, match="simulated crash"):
-        run.run_step(run.steps[1])
+        run.run_step(run.steps[2])
     theta_w0 = run.theta.copy()
     np.testing.assert_array_equal(theta_w0, run.windows[0].theta)  # state kept at the start
     run.ev.evaluator = SerialEvaluator(healthy := CausalToy(par, x))
-    second = run.run_step(run.steps[1])
-    for step in run.steps[2:]:
+    second = run.run_step(run.steps[2])
+    for step in run.steps[3:]:
         run.run_step(step)
     # the journal holds the batches finished before the crash (a batch is journaled whole)
     replayed = second["counts"]["replayed"]
-    assert 0 < replayed <= 60 - first["counts"]["simulations"]
-    assert second["counts"]["simulations"] == fresh_records[1]["counts"]["simulations"]
+    assert 0 < replayed <= 60 - done
+    assert second["counts"]["simulations"] == fresh_records[2]["counts"]["simulations"]
     np.testing.assert_array_equal(run.result().theta, fresh.result().theta)
     np.testing.assert_array_equal(run.result().covariance, fresh.result().covariance)
-    assert healthy.calls == fresh.ev.counts.simulations - first["counts"]["simulations"] - replayed
+    assert healthy.calls == fresh.ev.counts.simulations - done - replayed

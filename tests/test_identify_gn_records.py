@@ -44,6 +44,9 @@ def _identify(d, common, refs, survey, label) -> xr.Dataset:
     cfg.write_text(
         '[gn]\nrestart_per = "span"\nrestart_margin = 60.0\nmax_iterations = 4\n'
         "cutoffs = []\nmultistart_starts = 0\npolish_directions = 0\n"  # FE stages off
+        # the information of record sets: J^T J's posterior (the measured Hessian, 2 Jacobians
+        # per variable at two speeds, is tested in tests/test_identify_gn_fe.py)
+        "curvature_directions = 0\nhessian_max_variables = 0\n"
     )
     out = d / f"gn-{label}.nc"
     argv = ["identify", "ca220-small", "--algorithm", "GN", "--spans", "3:3"]

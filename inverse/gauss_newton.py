@@ -121,8 +121,10 @@ class GNConfig:
         fit of all data from there: a survey brings the start into the force's basin.
     align_first : before the fits of the geometry to the records, fit the records' nuisances
         (offset, shift, stretch) alone at the start geometry, on the records low-passed at the
-        lowest continuation cutoff (one full run: the nuisances' columns are analytic). A
-        record 0.3 m and 0.2 % off otherwise pulls the geometry into the exchanged-wire basin.
+        lowest continuation cutoff (one full run: the nuisances' columns are analytic). Off by
+        default: on ca220-small it recovered a record 0.3 m and 0.2 % off (seed 6; without it
+        the geometry went to the exchanged-wire basin) but sent an aligned one (seed 1) into a
+        wrong basin: the start geometry's force is too far from the record's to align on.
     pair_means_first : with dynamic data and twin-wire pairs, fit all data with each pair tied
         to its mean first (the half-differences kept from the previous stage; a linear
         reparametrisation, :mod:`inverse.gn_ties`), window by window, then free every
@@ -166,7 +168,7 @@ class GNConfig:
     window_size: int | None = None
     window_overlap: int = 0
     static_first: bool = True
-    align_first: bool = True
+    align_first: bool = False
     pair_means_first: bool = False
     cutoffs: tuple[float, ...] = ()
     n_weak_directions: int = 5

@@ -17,10 +17,7 @@ GN_FE_CONFIG = {
         "cutoffs": [], "multistart_starts": 0, "polish_directions": 0,
     }
 }  # fmt: skip
-GN_FE_STEPS = [
-    "static-window-03", "static-window-04", "align-records", "window-03", "window-04",
-    "joint-posterior",
-]  # fmt: skip
+GN_FE_STEPS = ["static-window-03", "static-window-04", "window-03", "window-04", "joint-posterior"]
 
 
 def make_gn_reference(folder: Path, seed: int = 3) -> tuple[Path, Path, Path]:

@@ -328,7 +328,7 @@ def test_gn_flow_runs_one_task_per_window_and_equals_the_direct_run(
     def faulty_build(spec, **kw):
         gn = build_gn(spec, **kw)
         f = gn.forward_factory
-        # window-04 starts after 34 + 34 static solves, the alignment run and window-03
+        # window-04 starts after 34 + 34 static solves and window-03's 34 simulations
         gn.forward_factory = ForwardFactory(
             "tests.support.faulty_forward:faulty_forward",
             {"target": f.target, "kwargs": f.kwargs, "fail_marker": str(marker),

@@ -192,20 +192,19 @@ def test_interrupted_run_replays_its_journal(tmp_path):
     truth = np.random.default_rng(8).uniform(-0.02, 0.02, len(par))
     obs = _record(CausalToy(par, x), x, truth, np.random.default_rng(9), estimate=("offset",))
     prob = GNProblem(par, ObservationSet([obs]))
-    # one pair per swap trial: the crash after 37 evaluations (the alignment's run, then 36)
-    # falls between batches
+    # one pair per swap trial: the crash after 36 evaluations falls between batches
     cfg = GNConfig(window_size=1, swap_block_length=1)
     fresh = identify_gn(prob, SerialEvaluator(CausalToy(par, x)), config=cfg)
-    crashing = CausalToy(par, x, fail_after=37)
+    crashing = CausalToy(par, x, fail_after=36)
     with pytest.raises(RuntimeError, match="simulated crash"):
         identify_gn(prob, SerialEvaluator(crashing), config=cfg, journal_dir=tmp_path, key="k1")
     again = CausalToy(par, x)
     res = identify_gn(prob, SerialEvaluator(again), config=cfg, journal_dir=tmp_path, key="k1")
     np.testing.assert_array_equal(res.theta, fresh.theta)
     np.testing.assert_array_equal(res.covariance, fresh.covariance)
-    assert res.counts.replayed == 37
+    assert res.counts.replayed == 36
     total = res.counts.simulations + res.counts.static_solves
-    assert again.calls == total - 37
+    assert again.calls == total - 36
     assert total == fresh.counts.simulations
 
 

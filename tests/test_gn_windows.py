@@ -27,7 +27,7 @@ from tests.support.gn_toys import (
     survey_points_every,
 )
 
-CFG = {"gn": {"window_size": 1, "max_iterations": 4}}
+CFG = {"gn": {"window_size": 1, "max_iterations": 4, "align_first": True}}
 
 
 def _problem(n_spans=2, survey=True):
@@ -55,19 +55,19 @@ def _gn(problem):
 def test_steps_follow_identify_gn_and_are_named_by_span():
     prob, _ = _problem()
     steps = gn_steps(prob, GNConfig(window_size=1))
-    assert [s.label for s in steps] == ["static-w0", "static-w1", "align", "w0", "w1", "final"]
-    assert [s.task_name for s in steps] == ["static-window-01", "static-window-02",
-                                            "align-records", "window-01", "window-02",
-                                            "joint-posterior"]  # fmt: skip
-    assert [s.label for s in gn_steps(prob, GNConfig())] == ["static-w0", "align", "w0"]
-    assert [s.label for s in gn_steps(prob, GNConfig(align_first=False))] == ["static-w0", "w0"]
+    assert [s.label for s in steps] == ["static-w0", "static-w1", "w0", "w1", "final"]
+    assert [s.task_name for s in steps] == ["static-window-01", "static-window-02", "window-01",
+                                            "window-02", "joint-posterior"]  # fmt: skip
+    assert [s.label for s in gn_steps(prob, GNConfig())] == ["static-w0", "w0"]
+    aligned = gn_steps(prob, GNConfig(align_first=True))
+    assert [s.label for s in aligned] == ["static-w0", "align", "w0"]
+    assert aligned[1].task_name == "align-records"
     assert GNStep("w0", "all", (3, 4)).task_name == "window-03-04"
     steps = gn_steps(prob, GNConfig(window_size=1, cutoffs=[5.0]))
-    assert [s.label for s in steps][3:5] == ["lowpass-5Hz-w0", "lowpass-5Hz-w1"]
-    assert steps[3].task_name == "lowpass-5Hz-window-01"
+    assert [s.label for s in steps][2:4] == ["lowpass-5Hz-w0", "lowpass-5Hz-w1"]
+    assert steps[2].task_name == "lowpass-5Hz-window-01"
     prob1, _ = _problem(survey=False)
-    labels = [s.label for s in gn_steps(prob1, GNConfig(window_size=1))]
-    assert labels == ["align", "w0", "w1", "final"]
+    assert [s.label for s in gn_steps(prob1, GNConfig(window_size=1))] == ["w0", "w1", "final"]
 
 
 def _run_all(run: GNWindowRun) -> list[dict]:
@@ -76,7 +76,7 @@ def _run_all(run: GNWindowRun) -> list[dict]:
 
 def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     prob, (par, x, pts) = _problem()
-    cfg = gn_run_config(CFG)  # the FE defaults too: continuation stages, multistart, polish
+    cfg = gn_run_config(CFG)  # FE defaults: continuation, multistart, polish; and the alignment
     assert cfg.cutoffs
     _, key = gn_journal(_gn(prob), cfg, tmp_path / "direct.nc")  # the key a CLI run would use
     direct = identify_gn(prob, SerialEvaluator(CausalToy(par, x, survey_points=pts)), config=cfg,

@@ -67,10 +67,15 @@ def test_at_bound_flags():
     assert flags.tolist() == [True, True, False, True, False]
 
 
+def _jacobian(seed: int, n_rows: int, column_scales) -> tuple[np.ndarray, np.ndarray]:
+    """A whitened random Jacobian with columns of the given sizes, and a 12.5 mm prior std."""
+    scales = np.asarray(column_scales, dtype=float)
+    j = np.random.default_rng(seed).normal(size=(n_rows, scales.size)) * scales
+    return j, np.full(scales.size, 0.0125)
+
+
 def test_weak_directions_among_some_variables_leave_the_others_still():
-    rng = np.random.default_rng(1)
-    J = rng.normal(size=(20, 4)) * np.array([1e4, 1e3, 1e2, 10.0])
-    s = np.full(4, 0.0125)
+    J, s = _jacobian(1, 20, [1e4, 1e3, 1e2, 10.0])
     among = np.array([True, True, False, True])
     v, lam = weakest_hessian_directions(J, s, 2, among=among)
     assert np.all(v[2] == 0.0)
@@ -81,9 +86,8 @@ def test_weak_directions_among_some_variables_leave_the_others_still():
 
 
 def test_hessian_covariance_is_the_inverse_of_the_measured_hessian():
-    rng = np.random.default_rng(2)
-    J = rng.normal(size=(25, 4)) * np.array([3e4, 1e4, 3e3, 1e3])
-    s = np.full(4, 0.0125)
+    J, s = _jacobian(2, 25, [3e4, 1e4, 3e3, 1e3])
+    rng = np.random.default_rng(12)
     v, _ = weakest_hessian_directions(J, s, 4)
     js = J * s
     h_gn = js.T @ js + np.eye(4)
@@ -102,9 +106,7 @@ def test_hessian_covariance_is_the_inverse_of_the_measured_hessian():
 
 
 def test_a_variable_at_a_bound_keeps_its_gauss_newton_variance_uncorrelated():
-    rng = np.random.default_rng(5)
-    J = rng.normal(size=(25, 4)) * np.array([3e4, 1e4, 3e3, 1e3])
-    s = np.full(4, 0.0125)
+    J, s = _jacobian(5, 25, [3e4, 1e4, 3e3, 1e3])
     among = np.array([True, True, True, False])
     v, _ = weakest_hessian_directions(J, s, 3, among=among)
     js = J * s

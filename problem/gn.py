@@ -70,7 +70,7 @@ FE_GN_DEFAULTS = {
     # the posterior from the Hessian of Phi measured (gradient differences at +-1 std) in the
     # span of the 4 weakest directions, and in every direction up to 24 variables (a one-span
     # window and its nuisances): J^T J misses the residual-curvature term where the data are
-    # weak (docs/gauss-newton.md, "The posterior's Hessian")
+    # weak (docs/gauss-newton.md, "J^T J is not the Hessian of Φ where the data are weak")
     "curvature_directions": 4,
     "hessian_max_variables": 24,
 }

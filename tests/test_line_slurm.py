@@ -17,26 +17,19 @@ import xarray as xr
 from catenary.cli import main
 from tests.conftest import FE_F_MAX_HZ
 from tests.test_line_run import two_a4_sections
-from tests.test_slurm_cluster import ROOT, _slurm_up, needs_slurm
+from tests.test_slurm_cluster import ROOT, _slurm_up, needs_slurm, serve_on_slurm_pool
 
 
 @needs_slurm
 @pytest.mark.slow
 def test_line_sections_as_slurm_jobs(fe_reference, tmp_path):
-    from tests.test_prefect_crash import BIN, Server
+    from tests.test_prefect_crash import Server
 
     assert _slurm_up()
     manifest, opts = two_a4_sections(fe_reference, tmp_path, "slurm line")
     # one rank per job, so that the two section jobs fit the 2-core node at once
     job_vars = {"ntasks": 1, "time_limit": "00:10:00", "job_name": "catenary-test-section",
                 "python": sys.executable, "workdir": str(ROOT)}  # fmt: skip
-    (tmp_path / "prefect.yaml").write_text(
-        "name: slurm-line-test\nprefect-version: 3.9.4\nbuild: null\npush: null\n"
-        f'pull:\n  - prefect.deployments.steps.set_working_directory:\n      directory: "{ROOT}"\n'
-        "deployments:\n  - name: identify-section-slurm\n"
-        "    entrypoint: flows/identify.py:identify_flow\n"
-        f"    work_pool: {{name: test-slurm, job_variables: {json.dumps(job_vars)}}}\n"
-    )
     out = tmp_path / "line.nc"
     params = {
         "manifest": str(manifest),
@@ -45,16 +38,9 @@ def test_line_sections_as_slurm_jobs(fe_reference, tmp_path):
         "forward_options": opts,
         "section_deployment": "identify/identify-section-slurm",
     }
-    prefect = str(BIN / "prefect")
     srv = Server(tmp_path)
     try:
-        srv.start_server()
-        tpl = str(ROOT / "deploy/slurm/base-job-template.json")
-        srv.run(prefect, "work-pool", "create", "test-slurm", "--type", "process",
-                "--base-job-template", tpl)  # fmt: skip
-        srv.run(prefect, "--no-prompt", "deploy", "--prefect-file", str(tmp_path / "prefect.yaml"),
-                "--all", timeout=120)  # fmt: skip
-        srv.start("worker", prefect, "worker", "start", "--pool", "test-slurm", "--limit", "2")
+        serve_on_slurm_pool(srv, tmp_path, "identify-section-slurm", job_vars, limit=2)
         r = srv.run(sys.executable, "-m", "flows.run_mpi", "identify-line", "--params",
                     json.dumps(params), timeout=900)  # fmt: skip
         assert '"state": "COMPLETED"' in r.stdout, r.stdout + r.stderr + srv.log("worker")

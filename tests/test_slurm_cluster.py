@@ -49,6 +49,35 @@ def _dry_run(*args: str) -> str:
     return r.stdout
 
 
+def serve_on_slurm_pool(
+    srv, folder: Path, name: str, job_vars: dict, params: dict | None = None, limit: int = 1
+) -> None:
+    """On ``srv`` (tests.test_prefect_crash.Server): start the server, create the Slurm work
+    pool ``test-slurm`` (deploy/slurm/base-job-template.json), deploy ``identify_flow`` as
+    ``name`` with these job variables (and parameters) from ``folder/prefect.yaml``, and start
+    a worker taking ``limit`` runs at once."""
+    import json
+
+    from tests.test_prefect_crash import BIN
+
+    (folder / "prefect.yaml").write_text(
+        f"name: {name}\nprefect-version: 3.9.4\nbuild: null\npush: null\n"
+        f'pull:\n  - prefect.deployments.steps.set_working_directory:\n      directory: "{ROOT}"\n'
+        f"deployments:\n  - name: {name}\n"
+        "    entrypoint: flows/identify.py:identify_flow\n"
+        + (f"    parameters: {json.dumps(params)}\n" if params is not None else "")
+        + f"    work_pool: {{name: test-slurm, job_variables: {json.dumps(job_vars)}}}\n"
+    )
+    prefect = str(BIN / "prefect")
+    srv.start_server()
+    tpl = str(ROOT / "deploy/slurm/base-job-template.json")
+    srv.run(prefect, "work-pool", "create", "test-slurm", "--type", "process",
+            "--base-job-template", tpl)  # fmt: skip
+    srv.run(prefect, "--no-prompt", "deploy", "--prefect-file", str(folder / "prefect.yaml"),
+            "--all", timeout=120)  # fmt: skip
+    srv.start("worker", prefect, "worker", "start", "--pool", "test-slurm", "--limit", str(limit))
+
+
 def test_rendered_launchers():
     srun = _dry_run("--ntasks=2")
     assert "export SLURM_MPI_TYPE=pmix\n" in srun and "export SLURM_KILL_BAD_EXIT=1\n" in srun
@@ -158,23 +187,9 @@ def test_identify_deployment_on_slurm_equals_direct_run(fe_reference, tmp_path):
                 "python": sys.executable, "workdir": str(ROOT)}  # fmt: skip
     params = {"spec": fe_spec(cache, ref), "config": FE_TINY_CONFIG, "out": str(out),
               "batch_timeout": 300, "max_evaluations": 9}  # fmt: skip
-    (tmp_path / "prefect.yaml").write_text(
-        "name: slurm-test\nprefect-version: 3.9.4\nbuild: null\npush: null\n"
-        f'pull:\n  - prefect.deployments.steps.set_working_directory:\n      directory: "{ROOT}"\n'
-        "deployments:\n  - name: identify-slurm-test\n"
-        "    entrypoint: flows/identify.py:identify_flow\n"
-        f"    parameters: {json.dumps(params)}\n"
-        f"    work_pool: {{name: test-slurm, job_variables: {json.dumps(job_vars)}}}\n"
-    )
     prefect = str(BIN / "prefect")
     try:
-        srv.start_server()
-        tpl = str(ROOT / "deploy/slurm/base-job-template.json")
-        srv.run(prefect, "work-pool", "create", "test-slurm", "--type", "process",
-                "--base-job-template", tpl)  # fmt: skip
-        srv.run(prefect, "--no-prompt", "deploy", "--prefect-file", str(tmp_path / "prefect.yaml"),
-                "--all", timeout=120)  # fmt: skip
-        srv.start("worker", prefect, "worker", "start", "--pool", "test-slurm", "--limit", "1")
+        serve_on_slurm_pool(srv, tmp_path, "identify-slurm-test", job_vars, params, limit=1)
         r = srv.run(prefect, "deployment", "run", "identify/identify-slurm-test", "--watch",
                     "--watch-timeout", "400", timeout=420)  # fmt: skip
         assert "Completed" in r.stdout, r.stdout + srv.log("worker")

@@ -444,10 +444,87 @@ def cmd_jacobian(args, config) -> None:
                   f"{n} |", flush=True)  # fmt: skip
 
 
+def cmd_locality(args, config) -> None:
+    """Where a dropper's full-run column lives along the track, and what a restart misses.
+
+    Per column (central differences of full runs, float64 rows, the filtered force on its
+    sample grid): the share of its squared norm ahead of the restart point (span start - m:
+    what a restart must leave out, the static spill upstream) and behind the truncation point
+    (x + L: what a truncated column leaves out); then restarted forward differences compared
+    with the full-run column on the rows behind the restart only (the hand-over of state)."""
+    from inverse.evaluator import EvalRequest, SerialEvaluator
+    from problem.gn import build_gn
+    from problem.spec import IdentificationSpec, Observation
+
+    fspec, setup = _setup(args.cache_dir)
+    work = Path(args.work)
+    ref, _ = _reference(work, setup, args.seeds[0], args.force_std, args.draw, "none", None)
+    gn = build_gn(IdentificationSpec(fspec, (Observation("force", str(ref)),), "GN", spans=SPANS))
+    par = gn.problem.parameters
+    fwd = gn.forward_factory.build()
+    ev = SerialEvaluator(fwd)
+    x = fwd.x_grid
+    n, h = len(par), 2e-4
+    margins, lengths = (0.0, 10.0, 20.0, 40.0), (20.0, 40.0, 60.0)
+    print(f"grid {x[0]:.1f}-{x[-1]:.1f} m; span {SPANS} from {par.x.min():.1f} m; "
+          f"central differences {1e3 * h:g} mm")  # fmt: skip
+    head = " | ".join([f"ahead of span - {m:g} m" for m in margins]
+                      + [f"behind x + {L:g} m" for L in lengths])  # fmt: skip
+    for label, theta in (("truth", gn.truth), ("design", np.zeros(n))):
+        base = ev.map([EvalRequest(theta.copy(), jacobian=True)])[0].force
+        cols = []
+        for i in range(n):
+            tp, tm = theta.copy(), theta.copy()
+            tp[i] += h
+            tm[i] -= h
+            rp, rm = ev.map([EvalRequest(tp, jacobian=True), EvalRequest(tm, jacobian=True)])
+            cols.append((rp.force - rm.force) / (2 * h))
+        x0 = par.x[par.span == par.span[0]].min()
+        print(f"\n{label}: share of each column's squared norm (max / median over {n} columns)")
+        print(f"| column norm (N/m RMS) | {head} |\n|---" + "|---" * (len(margins) + len(lengths))
+              + "|")  # fmt: skip
+        shares = []
+        for i, c in enumerate(cols):
+            tot = float(c @ c)
+            row = [float(c[x < x0 - m] @ c[x < x0 - m]) / tot for m in margins]
+            row += [float(c[x >= par.x[i] + L] @ c[x >= par.x[i] + L]) / tot for L in lengths]
+            shares.append(row)
+        shares = np.array(shares)
+        norms = np.array([np.sqrt(np.mean(c**2)) for c in cols])
+        print(f"| {norms.min():.3g}-{norms.max():.3g} | "
+              + " | ".join(f"{a:.3g} / {b:.3g}" for a, b in zip(shares.max(0),
+                           np.median(shares, 0), strict=True)) + " |")  # fmt: skip
+        print(
+            "restarted forward differences (restart = span start - m) against the full-run "
+            "column: relative error of the norm on the rows behind the restart | ahead of it"
+        )
+        for m in (10.0, 20.0, 40.0):
+            xr = float(x0 - m)
+            if xr <= x[0] + 1.0:
+                continue
+            reqs = []
+            for i in range(n):
+                tp = theta.copy()
+                tp[i] += h
+                reqs.append(EvalRequest(tp, xr, theta.copy(), None, False, True))
+            behind, ahead = [], []
+            for c, r in zip(cols, ev.map(reqs), strict=True):
+                cr = (r.force - base) / h
+                b = x >= xr
+                behind.append(np.linalg.norm((cr - c)[b]) / np.linalg.norm(c))
+                ahead.append(np.linalg.norm((cr - c)[~b]) / np.linalg.norm(c))
+            print(
+                f"  m = {m:g} m: behind max {max(behind):.3g} median {np.median(behind):.3g}"
+                f" | ahead max {max(ahead):.3g} median {np.median(ahead):.3g}",
+                flush=True,
+            )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
-        "what", choices=("jacobian", "worth", "demo-data", "noise", "nuisance", "posterior")
+        "what",
+        choices=("jacobian", "locality", "worth", "demo-data", "noise", "nuisance", "posterior"),
     )
     ap.add_argument("--seeds", type=int, nargs="+", default=[3, 1, 2])
     ap.add_argument("--config", default=None, help="TOML file with a [gn] table")
@@ -470,8 +547,8 @@ def main() -> None:
     from problem.gn import FE_GN_DEFAULTS
 
     print(f"[gn] {json.dumps(config.get('gn', {}))} over {json.dumps(FE_GN_DEFAULTS)}")
-    {"jacobian": cmd_jacobian, "worth": cmd_worth, "demo-data": cmd_demo_data,
-     "noise": cmd_noise, "nuisance": cmd_nuisance,
+    {"jacobian": cmd_jacobian, "locality": cmd_locality, "worth": cmd_worth,
+     "demo-data": cmd_demo_data, "noise": cmd_noise, "nuisance": cmd_nuisance,
      "posterior": cmd_posterior}[args.what](args, config)  # fmt: skip
 
 

@@ -49,7 +49,10 @@ class DynamicState:
     ``contact`` (2,) uint8 contact closed per wire; ``slack`` (n_d,) uint8 dropper slack
     (droppers sorted by x); ``window`` (2,) int64 monitored dropper range [lo, hi);
     ``slack_count`` (n_d,) int64 taut -> slack transitions so far. ``h_ref`` (m) is the
-    head height at z = 0 (fixed by the initial contact of the run).
+    head height at z = 0 (fixed by the initial contact of the run). ``wire_static`` (2, 2), when
+    known: static height (m) and slope (1) of each contact wire at ``x`` in the run that saved
+    the state, so a restart on another static state can carry the pantograph over to it
+    (``fem.dynamics.follow_static_change``); a state file without it restarts unchanged.
     """
 
     step: int
@@ -67,10 +70,13 @@ class DynamicState:
     slack: np.ndarray
     window: np.ndarray
     slack_count: np.ndarray
+    wire_static: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for name, _dim, _units, dtype in _VARIABLES.values():
             setattr(self, name, np.ascontiguousarray(getattr(self, name), dtype=dtype))
+        if self.wire_static is not None:
+            self.wire_static = np.array(self.wire_static, dtype=np.float64).reshape(2, 2)
 
     @property
     def n_modes(self) -> int:
@@ -105,6 +111,9 @@ class DynamicState:
         for k in _ATTRS:
             ds.attrs[f"state_{k}"] = getattr(self, k)
         ds.attrs["state_n_modes"] = self.n_modes
+        if self.wire_static is not None:
+            ds["state_wire_static"] = (("wire", "state_two"), self.wire_static,
+                                       {"units": "m, 1 (height, slope)"})  # fmt: skip
         return ds
 
     @staticmethod
@@ -125,6 +134,8 @@ class DynamicState:
             )
         kw = {name: ds[var].values.copy() for var, (name, *_rest) in _VARIABLES.items()}
         kw.update({k: cast(ds.attrs[f"state_{k}"]) for k, cast in _ATTRS.items()})
+        if "state_wire_static" in ds:
+            kw["wire_static"] = ds["state_wire_static"].values.copy()
         state = DynamicState(**kw)
         n_file = ds.attrs.get("state_n_modes", state.n_modes)
         if int(n_file) != state.n_modes:

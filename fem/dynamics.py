@@ -9,7 +9,9 @@ parts (contact loss on either wire, slack droppers) are solved exactly at each s
 Initial condition: the pantograph at ``x_start`` (default: the contact-start mast) in static
 equilibrium under its static uplift pressed on the wires, the catenary at rest in its static
 state. A :class:`DynamicState` saved at ``save_state_at`` travels in the result (variables
-``state_*``) and restarts a run with another static state (geometry changed ahead only).
+``state_*``) and restarts a run with another static state (geometry changed ahead only); the
+pantograph is carried over to the new static wire height at the restart point
+(:func:`follow_static_change`).
 """
 
 from __future__ import annotations
@@ -44,10 +46,13 @@ from fem.time_grid import time_grid
 __all__ = [
     "DynamicState",
     "PathGeometry",
+    "RESTART_REVISION",
     "contact_residual_flexibility",
+    "follow_static_change",
     "modal_system",
     "path_geometry",
     "simulate",
+    "wire_static_at",
 ]
 
 UZ, BETA = 2, 3
@@ -446,6 +451,55 @@ def initial_contact(geo: PathGeometry, pm, x0: float) -> tuple[float, np.ndarray
     return H, F, z
 
 
+# 2: a restart on another static state carries the pantograph over (session 6); results of
+# restarted runs differ from revision 1's, so resume keys include it
+RESTART_REVISION = 2
+SLOPE_STEP_M = 0.01  # m: central difference of the static height for its slope
+
+
+def wire_static_at(geo: PathGeometry, x: float) -> np.ndarray:
+    """(2, 2): static height (m) and slope (1) of each contact wire at ``x`` (m)."""
+    d = SLOPE_STEP_M
+    return np.array(
+        [
+            [geo.static_height(w, x), (geo.static_height(w, x + d) - geo.static_height(w, x - d))
+             / (2 * d)]
+            for w in range(2)
+        ]
+    )  # fmt: skip
+
+
+def follow_static_change(state: DynamicState, geo: PathGeometry, pm) -> DynamicState:
+    """The restart ``state`` carried over to the static state of ``geo``.
+
+    A candidate whose geometry differs ahead of the restart still has a slightly different
+    static wire height at the restart point (a dropper's static change spills tens of metres
+    upstream). The candidate's own run has its pantograph following that height; the saved
+    state's pantograph follows the incumbent's. Without a correction the head starts pressed
+    into (or lifted off) the candidate's wire by the height difference, and the penalty
+    contact turns that into a force transient; on ``ca220-small`` it was 70-100 % of a 0.2 mm
+    Jacobian column of the first dropper pair of a span, restarting 10-20 m before it. The
+    pantograph displacements and velocities are moved by its quasi-static response to the
+    change of the touched wires' static height (m) and slope (1, times the speed) at the
+    restart point, the contact set kept; the catenary's modal state is kept."""
+    if state.wire_static is None:
+        return state
+    now = wire_static_at(geo, state.x)
+    dh, dslope = (now - state.wire_static).T
+    touched = state.contact.astype(bool)
+    if not touched.any():
+        return state
+    kc = pm.contact_stiffness
+    a = pm.K.copy()
+    a[0, 0] += kc * touched.sum()
+    unit = np.linalg.solve(a, np.array([kc, 0.0, 0.0]))  # response to 1 m of imposed height
+    out = state.copy()
+    out.z = out.z + unit * float(dh[touched].sum())
+    out.zd = out.zd + unit * state.speed * float(dslope[touched].sum())
+    out.wire_static = now
+    return out
+
+
 def simulate(
     model,
     static,
@@ -580,6 +634,7 @@ def simulate(
         if state.n_modes != sys.n_modes or len(state.slack) != len(sys.d_x):
             raise UserError("simulate: state: n_modes / slack setting differ from the saved run")
         first = None
+        state = follow_static_change(state, geo, pm)
     run_state = state.copy()  # the kernel advances it in place
     n_run = n_total - state.step
     if n_run <= 0:
@@ -598,6 +653,7 @@ def simulate(
             raise UserError(f"simulate: save_state_at: {save_state_at} m is outside the run")
         o1 = run_modal(sys, run_state, n_save, **windows)
         saved = run_state.copy()
+        saved.wire_static = wire_static_at(geo, saved.x)
         o2 = run_modal(sys, run_state, n_run - n_save, **windows)
         outs = [o1, o2]
     else:

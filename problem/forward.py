@@ -6,11 +6,13 @@ once, for the as-designed catenary, and serves every candidate geometry (geometr
 dynamics through the static state only, see DESIGN.md).
 
 Causality restart: a request with ``restart_x`` and the incumbent it modifies restarts the
-dynamics from the incumbent's state saved at ``restart_x``; the incumbent's run is made once
-(per process) and cached, and the candidates of a subproblem, which only change parameters
-ahead of ``restart_x``, restart from it. Static changes that spill behind ``restart_x`` are
-neglected: that is the approximation of the paper's causality idea, measured in
-``tests/test_dynamics.py`` (README: about 0.25 N RMS at one span's distance).
+dynamics from the incumbent's state saved at ``restart_x``; the incumbent's run up to there is
+made once (per process) and cached, and the candidates of a subproblem, which only change
+parameters ahead of ``restart_x``, restart from it, the pantograph carried over to the
+candidate's static wire height (``fem.dynamics.follow_static_change``). The candidate's effect
+on the force before ``restart_x`` is neglected: that is the approximation of the paper's
+causality idea, measured in ``tests/test_dynamics.py`` (0.04-0.1 N RMS 20-50 m before a span
+whose droppers are 20 mm longer, for an 8 N effect).
 """
 
 from __future__ import annotations
@@ -121,8 +123,9 @@ class CatenaryForward:
         With ``restart_x`` and the incumbent the candidate modifies, the run restarts from the
         incumbent's state saved at ``restart_x`` (computed once per incumbent and cached, on
         every process that needs it), so the result is the same whichever process runs it.
-        ``x_end`` (m): the candidate's run stops there (the incumbent's run, saved for restarts,
-        always runs to the end).
+        ``x_end`` (m): the candidate's run stops there. The incumbent's run saved for restarts
+        stops :data:`BASE_TAIL_M` past ``restart_x``: only its samples before the restart and
+        its state are used.
         """
         from fem.dynamics import simulate
 
@@ -143,9 +146,10 @@ class CatenaryForward:
             return simulate(s.model, static, s.basis, x_end=x_end, **kw)
         key = self._key(incumbent_full, restart_x, float64, speed_kmh)
         base = self._cache.get(key)
-        if base is None:
+        if base is None:  # the incumbent's run up to just past the restart: its history
             inc_static = self.static_state(incumbent_full)  # from the design
-            base = simulate(s.model, inc_static, s.basis, save_state_at=restart_x, **kw)
+            base = simulate(s.model, inc_static, s.basis, save_state_at=restart_x,
+                            x_end=restart_x + BASE_TAIL_M, **kw)  # fmt: skip
             self._cache[key] = base
             while len(self._cache) > self._cache_size:
                 self._cache.popitem(last=False)
@@ -236,6 +240,7 @@ def sample_grid(setup: ForwardSetup) -> np.ndarray:
     return time_grid(setup.case).x
 
 
+BASE_TAIL_M = 1.0  # m an incumbent's run for restarts goes past its restart point
 STOP_GUARD_M = 20.0  # m run past a request's stop_x: the filter's edge transient stays behind
 
 SPEED_TOLERANCE_KMH = 0.5  # km/h: a record within this of a speed is simulated at it

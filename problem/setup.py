@@ -45,8 +45,11 @@ class ForwardSetup:
 
     @property
     def fingerprint(self) -> str:
-        """Identifies the discretisation and basis (for journals and caches)."""
+        """Identifies the discretisation, basis and restart revision (for journals)."""
+        from fem.dynamics import RESTART_REVISION
+
         h = hashlib.sha256(self.model.fingerprint().encode())
+        h.update(f"restart{RESTART_REVISION}".encode())
         h.update(str(getattr(self.basis, "fingerprint", "")).encode())
         h.update(str(self.spec.n_modes).encode())
         return h.hexdigest()[:32]

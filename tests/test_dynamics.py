@@ -11,6 +11,7 @@ import warnings
 
 import numpy as np
 import pytest
+import xarray as xr
 from mpi4py import MPI
 
 from fem.dynamics import DynamicState, simulate
@@ -96,30 +97,52 @@ def test_restart_reproduces_uninterrupted_run(small):
     assert int(again.dropper_slack_count.sum()) == int(base.dropper_slack_count.sum())
 
 
-def test_restart_with_geometry_changed_ahead(small):
-    """Droppers of span 3 (from x = 99.5 m) 20 mm longer; restart 50 m before from the nominal run.
+def test_saved_state_carries_the_static_wire_height(small, tmp_path):
+    """The state saved at 80 m holds both wires' static height and slope there (what a restart
+    on another static state needs), through a netCDF file."""
+    from fem.dynamics import modal_system, wire_static_at
 
-    Measured (filtered, x > 95 m): restart at 45 / 60 / 80 / 95 m gives 0.25 / 0.72 / 1.4 / 20 N
-    rms error against the full run, for a 5 N rms effect of the change: restart well before.
+    base = simulate(small.model, small.static, small.basis, x_end=X_END, save_state_at=80.0)
+    base.to_netcdf(tmp_path / "run.nc")
+    with xr.open_dataset(tmp_path / "run.nc") as ds:
+        st = DynamicState.from_dataset(ds.load())
+    _, geo, _ = modal_system(small.model, small.static, small.basis)
+    np.testing.assert_allclose(st.wire_static, wire_static_at(geo, st.x), rtol=0, atol=1e-12)
+    assert 4.0 < st.wire_static[0, 0] < 7.0  # m, contact-wire height
+    assert abs(st.wire_static[0, 1]) < 0.01  # slope
+
+
+def test_restart_with_geometry_changed_ahead(small):
+    """Droppers of span 3 (from x = 99.5 m) 20 mm longer; restarts from the nominal run.
+
+    Measured (filtered, x > 95 m), restart at 45 / 60 / 80 / 95 m against the full run, for an
+    8.1 N rms effect of the change: 0.16 / 0.93 / 1.7 / 35 N rms error with the pantograph left
+    where the nominal run had it; 0.036 / 0.078 / 0.095 / 5.4 N with it carried over to the
+    changed static height (``follow_static_change``). 4.5 m before the span (95 m) the change
+    is 20 mm at the next dropper: restart well before.
     """
     m = small.model
     dev = zero_deviations(m)
     ahead = np.asarray(m.mesh.dropper_span) == 3
     dev = dataclasses.replace(dev, dropper=np.where(ahead, 0.02, 0.0))
     st2 = solve_static(m, small.design, dev, MPI.COMM_SELF)
-    base = simulate(m, small.static, small.basis, x_end=X_END, save_state_at=45.0)
     full = simulate(m, st2, small.basis, x_end=X_END)
-    rest = simulate(m, st2, small.basis, x_end=X_END, state=base, history=base)
     sel = full.x.values > 95.0
 
     def rms(a, b):
         fa, fb = a.contact_force_filtered.values[sel], b.contact_force_filtered.values[sel]
         return float(np.sqrt(np.mean((fa - fb) ** 2)))
 
-    err, change = rms(rest, full), rms(full, base)
-    print(f"restart error {err:.4f} N rms vs effect of the change {change:.3f} N rms")
+    errs = []
+    for x_r in (45.0, 60.0, 80.0, 95.0):
+        base = simulate(m, small.static, small.basis, x_end=X_END, save_state_at=x_r)
+        rest = simulate(m, st2, small.basis, x_end=X_END, state=base, history=base)
+        errs.append(rms(rest, full))
+    change = rms(full, base)
+    print(f"restart errors {np.round(errs, 4)} N rms vs effect of the change {change:.3f} N rms")
     assert change > 1.0  # the deviation matters
-    assert err < 0.1 * change  # the restart from the nominal run is close to the full run
+    # the restart from the nominal run is close to the full run from 20 m before the span on
+    assert max(errs[:3]) < 0.02 * change
 
 
 def test_dropper_window_widening_changes_little(small):

@@ -53,3 +53,25 @@ def test_a_run_asked_to_stop_equals_the_whole_run_before_it(fe_reference):
     assert np.all(np.isnan(short.force[after])) and not np.any(np.isnan(short.force[before]))
     diff = np.max(np.abs(short.force[before] - whole.force[before]))
     assert diff < 1e-6  # N (3.3e-7 N measured with the 20 m guard)
+
+
+def test_a_restart_from_the_short_incumbent_run_equals_one_from_the_whole_run(fe_reference):
+    """The incumbent's run kept for restarts stops just past the restart point; a candidate
+    restarted from it equals one restarted from the incumbent's whole run."""
+    from fem.dynamics import simulate
+
+    fwd, n = _forward(fe_reference)
+    inc = np.zeros(n)
+    cand = inc.copy()
+    cand[0] += 0.002  # m
+    x = fwd.x_grid
+    restart = float(x[0] + 0.3 * (x[-1] - x[0]))
+    short = fwd(EvalRequest(cand, restart_x=restart, incumbent=inc))
+    s = fwd.setup
+    kw = {"n_modes": s.n_modes, "basis_static": s.nominal}
+    whole_base = simulate(s.model, fwd.static_state(fwd.full_theta(inc)), s.basis,
+                          save_state_at=restart, **kw)  # fmt: skip
+    assert float(whole_base.x[-1]) > restart + 50.0
+    ds = simulate(s.model, fwd.static_state(fwd.full_theta(cand)), s.basis, state=whole_base,
+                  history=whole_base, **kw)  # fmt: skip
+    np.testing.assert_allclose(short.force, fwd.force(ds), rtol=0, atol=1e-9)

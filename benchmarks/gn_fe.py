@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-CASE, SPANS, F_MAX = "ca220-small", (3, 3), 30.0
+CASE, SPANS, F_MAX, N_MODES = "ca220-small", (3, 3), 30.0, None  # --case, --spans, --n-modes
 
 
 def _setup(cache_dir):
@@ -35,7 +35,10 @@ def _setup(cache_dir):
     from problem.setup import build_setup
     from problem.spec import ForwardSpec
 
-    fspec = ForwardSpec(CASE, f_max=F_MAX, cache_dir=cache_dir)
+    if N_MODES is not None:
+        fspec = ForwardSpec(CASE, n_modes=N_MODES, cache_dir=cache_dir)
+    else:
+        fspec = ForwardSpec(CASE, f_max=F_MAX, cache_dir=cache_dir)
     return fspec, build_setup(fspec, MPI.COMM_SELF)
 
 
@@ -131,6 +134,13 @@ def _figures(res, gn, truth=None) -> dict:
             ok_steps.pop()
             trailing += 1
     out["trailing_rejections"] = trailing
+    # trials at a descent's first damping (lambda0, the window's first trial's: the first step
+    # after a start, a swap or a multistart) and how many of them were rejected
+    first = [h for w in res.windows for h in w.history if h["lambda"] == w.history[0]["lambda"]]
+    out["rejected_first_trials"] = sum(
+        1 for h in first if not (np.isfinite(h["rho"]) and h["rho"] > 1e-4)
+    )
+    out["first_trials"] = len(first)
     cv = res.curvature
     if cv is not None:  # the same figures for the Gauss-Newton (J^T J) Laplace posterior
         std_gn = np.sqrt(np.diag(cv.covariance_gauss_newton))[:n]
@@ -169,7 +179,9 @@ def _summary(rows: list[dict], label: str) -> None:
     acc = sum(f["accepted_steps"] for f in rows) / max(1, sum(f["trial_steps"] for f in rows))
     rejected = sum(f["trial_steps"] - f["accepted_steps"] for f in rows)
     print(f"{label}: {rejected} rejected trial steps, {sum(f['trailing_rejections'] for f in rows)}"
-          " of them at the end of a window (its last descent's stop)")  # fmt: skip
+          " of them at the end of a window (its last descent's stop), "
+          f"{sum(f['rejected_first_trials'] for f in rows)} of "
+          f"{sum(f['first_trials'] for f in rows)} trials at lambda0 rejected")  # fmt: skip
     maha = sum(f["mahalanobis"] for f in rows)
     dof = sum(f["n"] for f in rows)
     print(
@@ -465,7 +477,8 @@ def cmd_locality(args, config) -> None:
     ev = SerialEvaluator(fwd)
     x = fwd.x_grid
     n, h = len(par), 2e-4
-    margins, lengths = (0.0, 10.0, 20.0, 40.0), (20.0, 40.0, 60.0)
+    margins = (0.0, 10.0, 20.0, 40.0)
+    lengths = tuple(L for L in (20.0, 40.0, 60.0, 120.0, 180.0) if par.x.max() + L < x[-1])
     print(f"grid {x[0]:.1f}-{x[-1]:.1f} m; span {SPANS} from {par.x.min():.1f} m; "
           f"central differences {1e3 * h:g} mm")  # fmt: skip
     head = " | ".join([f"ahead of span - {m:g} m" for m in margins]
@@ -521,6 +534,7 @@ def cmd_locality(args, config) -> None:
 
 
 def main() -> None:
+    global CASE, SPANS, N_MODES
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
         "what",
@@ -534,7 +548,12 @@ def main() -> None:
     ap.add_argument("--draw", default="independent", choices=("independent", "paired"))
     ap.add_argument("--work", default="out/gn-fe", help="folder of references and results")
     ap.add_argument("--cache-dir", default=None, help="modal basis cache (default: ~/.cache)")
+    ap.add_argument("--case", default=CASE, help="case of every subcommand (default ca220-small)")
+    ap.add_argument("--spans", default=f"{SPANS[0]}:{SPANS[1]}", help="A:B, the spans identified")
+    ap.add_argument("--n-modes", type=int, default=None, help=f"modes (default: below {F_MAX} Hz)")
     args = ap.parse_args()
+    CASE, N_MODES = args.case, args.n_modes
+    SPANS = tuple(int(v) for v in args.spans.split(":"))
     from problem.spec import default_cache_dir
 
     args.cache_dir = args.cache_dir or default_cache_dir()

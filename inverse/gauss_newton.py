@@ -76,7 +76,9 @@ __all__ = [
 
 # the optimiser's revision, part of a run's resume key: a change of its logic that takes another
 # path from the same config must not replay (and then contradict) an older run's journals
-GN_REVISION = 2  # 2: swaps after a crawling descent, a step budget per descent (session 5)
+# 2: swaps after a crawling descent, a step budget per descent (session 5); 3: a new descent
+# of a window starts at the damping of the last accepted step, not at lambda0 (session 6)
+GN_REVISION = 3
 
 
 @dataclass(frozen=True)
@@ -97,7 +99,9 @@ class GNConfig:
         would lower Phi, by less than ``max(ftol * Phi, chi2_tol)`` (Phi is in chi2 units: a
         decrease of 1e-3 is a move of about 0.03 posterior std in the weakest direction).
     xtol : a step shorter than this (in prior-std units, 2-norm) ends the descent.
-    lambda0 : initial Marquardt damping (relative to the diagonal of J^T J).
+    lambda0 : initial Marquardt damping (relative to the diagonal of J^T J) of a window's first
+        descent; later descents of the window (after a swap, multistarts) start at the damping
+        of its last accepted step.
     max_step : largest change of one variable per step, in its prior std (the step is scaled
         down to it, direction kept); None = no cap (damping alone controls the step).
     swap_trials : try exchanging twin-wire pairs when the descent stalls.
@@ -284,6 +288,19 @@ class WindowResult:
     def accepted_fraction(self) -> float:
         n = self.accepted_steps + self.rejected_steps
         return self.accepted_steps / n if n else 1.0
+
+    @property
+    def fit_covariance(self) -> np.ndarray:
+        """The covariance of the fit's degrees of freedom (:func:`fit_covariance`)."""
+        return fit_covariance(self.covariance, self.curvature)
+
+
+def fit_covariance(covariance: np.ndarray, curvature: MeasuredCurvature | None) -> np.ndarray:
+    """The covariance whose ``J C J^T`` gives a fit's degrees of freedom: the Gauss-Newton
+    (J^T J) one when the posterior's curvature was measured. The measured covariance is wider
+    along weak directions, and its trace could exceed a block's size (chi2/nu of 3e16 on a run
+    that missed its basin)."""
+    return covariance if curvature is None else curvature.covariance_gauss_newton
 
 
 @dataclass
@@ -509,15 +526,17 @@ class _Window:
                 best = u
         return best, n, ranked
 
-    def multistart(self, s: _State, starts: list[_State], stats: dict) -> _State | None:
-        """Short descents (``multistart_iterations`` steps, no swaps) from each of ``starts``;
-        the best end point if it lowers Phi below ``s``'s, else None."""
+    def multistart(
+        self, s: _State, starts: list[_State], stats: dict, lam0: float
+    ) -> _State | None:
+        """Short descents (``multistart_iterations`` steps, no swaps, damping from ``lam0``)
+        from each of ``starts``; the best end point if it lowers Phi below ``s``'s, else None."""
         best = None
         for t in starts:
             stats["multistarts"] += 1
             J = self.jacobian(t)
             stats["iterations"] += 1
-            lam, grow = self.cfg.lambda0, 2.0
+            lam, grow = lam0, 2.0
             for _ in range(self.cfg.multistart_iterations):
                 u, lam, grow, stalled = self.trial(t, J, lam, grow, stats)
                 if stalled:
@@ -653,6 +672,9 @@ class _Window:
         J = self.jacobian(s)
         stats["iterations"] += 1
         lam, grow = cfg.lambda0, 2.0
+        # the damping after the last accepted step: where a new descent of this window (after
+        # a swap, from a multistart) begins; from lambda0 each began with 2-3 rejected trials
+        lam_ok = cfg.lambda0
         swap_rounds = 0
         steps = 0  # accepted steps of the main descent (multistart descents not counted)
         while True:
@@ -664,6 +686,7 @@ class _Window:
                 t, lam, grow, stalled = self.trial(s, J, lam, grow, stats)
                 if stalled:
                     break
+                lam_ok = lam
                 steps += 1
                 decrease = s.objective - t.objective
                 s = t
@@ -685,14 +708,14 @@ class _Window:
             swapped, n, ranked = self.swap_trial(s)
             stats["swap_trials"] += n
             if swapped is None and cfg.multistart_starts and self.misfit(s) > cfg.multistart_chi2:
-                swapped = self.multistart(s, ranked[: cfg.multistart_starts], stats)
+                swapped = self.multistart(s, ranked[: cfg.multistart_starts], stats, lam_ok)
             if swapped is None:
                 break
             stats["swaps_accepted"] += 1
             s = swapped
             J = self.jacobian(s)
             stats["iterations"] += 1
-            lam, grow = cfg.lambda0, 2.0
+            lam, grow = lam_ok, 2.0
             steps = 0  # a new descent from the swapped state, with its own step budget
         s, J = self.polish(s, J, stats)
         stats["stop_reason"] = reason
@@ -780,6 +803,11 @@ class JointPosterior:
     covariance: np.ndarray
     objective: float
     curvature: MeasuredCurvature | None
+
+    @property
+    def fit_covariance(self) -> np.ndarray:
+        """The covariance of the fit's degrees of freedom (:func:`fit_covariance`)."""
+        return fit_covariance(self.covariance, self.curvature)
 
 
 def joint_posterior(
@@ -971,10 +999,8 @@ def gn_result(
     cov = np.diag(prior_std**2)
     idx = np.concatenate([free, n_par + np.arange(n_q)])
     cov[np.ix_(idx, idx)] = cov_free
-    # the fitted degrees of freedom are those of the linearised fit, J C_GN J^T: with a measured
-    # Hessian (wider than J^T J along some directions) its trace could exceed a block's size
-    cov_fit = cov_free if curvature is None else curvature.covariance_gauss_newton
-    fit = block_fit(J, residual_w, difference, cov_fit, obs.block_slices)
+    fit = block_fit(J, residual_w, difference, fit_covariance(cov_free, curvature),
+                    obs.block_slices)  # fmt: skip
     if curvature is not None:  # its Gauss-Newton covariance over all quantities, as ``cov``
         cov_gn = np.diag(prior_std**2)
         cov_gn[np.ix_(idx, idx)] = curvature.covariance_gauss_newton

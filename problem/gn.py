@@ -55,11 +55,12 @@ DEFAULT_FORCE_STD_N = 1.0  # N, raw noise std of a record that does not say
 # [gn] defaults of the finite-element forward (docs/gauss-newton.md, "On the FE model"), under
 # the user's [gn] table: Jacobian columns restarted 20 m before the parameter's span (within
 # 2.4 % of full-run central differences on ca220-small; restarts before each dropper are not:
-# its static change spills over its span), frequency continuation 2 -> 5 -> 10 Hz before the 20 Hz fit, and short descents
-# from the mirror image and the best swap candidates while chi2 per data point stays above 3,
-# up to 6 swap rounds (the right basin from the design with a sparse survey); at the end, moves
-# along the 4 weakest posterior directions checked by full runs (the descent stops short there:
-# the forward is not smooth below the 0.2 mm finite-difference step).
+# its static change spills over its span), frequency continuation 2 -> 5 -> 10 Hz before the
+# 20 Hz fit, and short descents from the mirror image and the best swap candidates while chi2
+# per data point stays above 3, up to 6 swap rounds (the right basin from the design with a
+# sparse survey); at the end, moves along the 4 weakest posterior directions checked by full
+# runs (the descent stops short there: the forward is not smooth below the 0.2 mm
+# finite-difference step).
 FE_GN_DEFAULTS = {
     "restart_margin": 20.0,
     "restart_per": "span",

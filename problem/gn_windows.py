@@ -205,8 +205,7 @@ class GNWindowRun:
             q_before = obs.initial_nuisance() if q_start is None else q_start
             r0 = self.ev.first_complete
             d0 = obs.predict(r0, q_before) - obs.observed
-            c = w.covariance if w.curvature is None else w.curvature.covariance_gauss_newton
-            fit = block_fit(w.jacobian_w, w.residual_w, w.difference, c,
+            fit = block_fit(w.jacobian_w, w.residual_w, w.difference, w.fit_covariance,
                             obs.block_slices)  # fmt: skip
             moved = np.flatnonzero(w.theta != theta_start)
             record = {
@@ -238,8 +237,7 @@ class GNWindowRun:
         obs = problem.observations
         j = joint_posterior(problem, self.ev, self.theta, self.nuisance, self.cfg)
         r_w, difference = j.residual_w, j.difference
-        c = j.covariance if j.curvature is None else j.curvature.covariance_gauss_newton
-        fit = block_fit(j.jacobian_w, r_w, difference, c, obs.block_slices)
+        fit = block_fit(j.jacobian_w, r_w, difference, j.fit_covariance, obs.block_slices)
         self.joint = j
         summary = _fit_summary(obs, r_w, difference, fit.nu)
         return {"before": summary, "after": summary, "changed": [], "max_change_m": 0.0,

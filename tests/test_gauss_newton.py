@@ -150,6 +150,10 @@ def test_swap_trial_leaves_the_exchanged_minimum(swap):
     if swap:
         assert res.windows[0].swaps_accepted == 1
         assert err < 1e-4 and res.fit.chi2[0] < 0.1
+        # the descent after the swap starts at the damping of the last accepted step, not at
+        # lambda0 again (on the FE model each restart from lambda0 cost 2-3 rejected trials)
+        lams = [h["lambda"] for h in res.windows[0].history]
+        assert lams.count(GNConfig().lambda0) == 1
     else:  # the descent alone stays in the exchanged basin
         assert err > 0.02 and res.fit.chi2[0] > 5.0
 

@@ -189,9 +189,11 @@ class _FakeComm:
 
 
 def test_ranks_simulate_concurrently(pcomm):
-    """With 2 ranks a batch of 4 x 0.25 s takes ~0.5 s: a worker's (large, rendezvous) reply
-    must not wait until rank 0 has finished its own share (that would give ~0.75 s)."""
-    prob = _problem(delay=0.25)
+    """With 2 ranks a batch of 4 x 0.5 s takes ~1 s: a worker's (large, rendezvous) reply
+    must not wait until rank 0 has finished its own share (that would give ~1.5 s). The margins
+    (0.3 s a batch, 0.2 s a simulation) leave room for a loaded machine."""
+    delay = 0.5
+    prob = _problem(delay=delay)
     reqs = _requests(prob.layout, 4, seed=5)
     with mpi_evaluator(pcomm, prob.forward_factory, timeout=60) as ev:
         if ev is not None:
@@ -199,6 +201,6 @@ def test_ranks_simulate_concurrently(pcomm):
             t0 = time.perf_counter()
             res = ev.map(reqs)
             wall = time.perf_counter() - t0
-            assert all(0.25 <= r.wall_time < 0.4 for r in res)
-            expected = 0.25 * len(range(0, 4, pcomm.Get_size()))
-            assert expected <= wall < expected + 0.15
+            assert all(delay <= r.wall_time < delay + 0.2 for r in res)
+            expected = delay * len(range(0, 4, pcomm.Get_size()))
+            assert expected <= wall < expected + 0.3

@@ -1,0 +1,74 @@
+"""Per parameter group (L_d, H_mw, H_sa, Y_sa): the figures of an identification against its
+truth, from ``identify.nc`` files (GN or BO) of a synthetic reference.
+
+    python benchmarks/identify_report.py gn-ds2.nc [a4.nc ...]
+
+Prints, per file and group: RMS error (mm), mean posterior std (mm), how many truths lie inside
+the 95 % intervals (GN: parameters with identifiability >= 0.5 and not at a bound), the number
+at a bound, beside the design's RMS error (every estimate 0: not identifying at all); then
+chi2/nu per data block and the simulation counts.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import xarray as xr
+
+GROUPS = ("L_d", "H_mw", "H_sa", "Y_sa")
+
+
+def _kind(name: str) -> str:
+    return name.split(".")[0]
+
+
+def report(path: str) -> list[str]:
+    with xr.open_dataset(path) as ds:
+        ds = ds.load()
+    if "true_value" not in ds:
+        raise SystemExit(f"{path}: true_value: missing (not a synthetic reference's result)")
+    names = [str(v) for v in ds.parameter.values]
+    truth = ds.true_value.values
+    est = ds.estimate.values
+    std = ds.posterior_std.values if "posterior_std" in ds else np.full(est.shape, np.nan)
+    ident = ds.identifiability.values if "identifiability" in ds else np.ones(est.shape)
+    bound = ds.at_bound.values.astype(bool) if "at_bound" in ds else np.zeros(est.shape, bool)
+    lines = [f"{path} ({ds.attrs.get('algorithm', '?')}):",
+             "| group | n | RMS error (mm) | design RMS (mm) | mean posterior std (mm) "
+             "| inside 95 % | at a bound |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for g in GROUPS:
+        sel = np.array([_kind(n) == g for n in names])
+        if not sel.any():
+            continue
+        err = est[sel] - truth[sel]
+        ok = (ident[sel] >= 0.5) & ~bound[sel] & np.isfinite(std[sel])
+        inside = int(np.sum(np.abs(err[ok]) <= 1.96 * std[sel][ok]))
+        lines.append(
+            f"| {g} | {sel.sum()} | {1e3 * np.sqrt(np.mean(err**2)):.3f} | "
+            f"{1e3 * np.sqrt(np.mean(truth[sel] ** 2)):.3f} | {1e3 * np.nanmean(std[sel]):.3f} | "
+            f"{inside}/{ok.sum()} | {int(bound[sel].sum())} |"
+        )
+    if "chi2_per_nu" in ds:
+        blocks = [str(b) for b in ds.block.values]
+        chi = ", ".join(f"{b}: {v:.3g}" for b, v in zip(blocks, ds.chi2_per_nu.values, strict=True))
+        lines.append(f"chi2/nu: {chi}")
+    counts = {k: int(ds[k]) for k in ("n_full_runs", "n_restarted_runs", "n_static_solves")
+              if k in ds}  # fmt: skip
+    if counts:
+        lines.append("simulations: " + ", ".join(f"{k[2:]} {v}" for k, v in counts.items()))
+    if "accepted_fraction" in ds:
+        lines.append(f"steps accepted: {float(ds.accepted_fraction):.0%}")
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("files", nargs="+", help="identify.nc files")
+    args = ap.parse_args()
+    for f in args.files:
+        print("\n".join(report(f)))
+
+
+if __name__ == "__main__":
+    main()

@@ -412,9 +412,24 @@ def cmd_posterior(args, config) -> None:
               f"{len(rows) * n} parameters")  # fmt: skip
 
 
+def _central_columns(ev, theta: np.ndarray, h: float, value) -> list[np.ndarray]:
+    """Full-run central differences (float64 rows, step ``h`` m) of ``value(result)`` for
+    every parameter of ``theta``."""
+    from inverse.evaluator import EvalRequest
+
+    cols = []
+    for i in range(theta.size):
+        tp, tm = theta.copy(), theta.copy()
+        tp[i] += h
+        tm[i] -= h
+        rp, rm = ev.map([EvalRequest(tp, jacobian=True), EvalRequest(tm, jacobian=True)])
+        cols.append((value(rp) - value(rm)) / (2 * h))
+    return cols
+
+
 def cmd_jacobian(args, config) -> None:
     """Columns as GN computes them (restart variants) against full-run central differences."""
-    from inverse.evaluator import EvalRequest, SerialEvaluator
+    from inverse.evaluator import SerialEvaluator
     from inverse.gauss_newton import GNConfig, _Window
     from inverse.replay import ReplayingEvaluator
     from problem.gn import build_gn
@@ -439,13 +454,7 @@ def cmd_jacobian(args, config) -> None:
     h = GNConfig().fd_step
     print("| point | columns | max rel. error (norm) | median | runs |\n|---|---|---|---|---|")
     for label, theta in (("truth", gn.truth), ("design", np.zeros(n))):
-        cols = []
-        for i in range(n):
-            tp, tm = theta.copy(), theta.copy()
-            tp[i] += h
-            tm[i] -= h
-            rp, rm = ev.map([EvalRequest(tp, jacobian=True), EvalRequest(tm, jacobian=True)])
-            cols.append((obs.predict(rp, q0) - obs.predict(rm, q0)) / (2 * h))
+        cols = _central_columns(ev, theta, h, lambda r: obs.predict(r, q0))
         jc = obs.whiten(np.column_stack(cols))
         for v in variants:
             win = _Window(gn.problem, ev, GNConfig(**v), np.arange(n))
@@ -485,13 +494,7 @@ def cmd_locality(args, config) -> None:
                       + [f"behind x + {L:g} m" for L in lengths])  # fmt: skip
     for label, theta in (("truth", gn.truth), ("design", np.zeros(n))):
         base = ev.map([EvalRequest(theta.copy(), jacobian=True)])[0].force
-        cols = []
-        for i in range(n):
-            tp, tm = theta.copy(), theta.copy()
-            tp[i] += h
-            tm[i] -= h
-            rp, rm = ev.map([EvalRequest(tp, jacobian=True), EvalRequest(tm, jacobian=True)])
-            cols.append((rp.force - rm.force) / (2 * h))
+        cols = _central_columns(ev, theta, h, lambda r: r.force)
         x0 = par.x[par.span == par.span[0]].min()
         print(f"\n{label}: share of each column's squared norm (max / median over {n} columns)")
         print(f"| column norm (N/m RMS) | {head} |\n|---" + "|---" * (len(margins) + len(lengths))

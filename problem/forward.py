@@ -148,8 +148,9 @@ class CatenaryForward:
         base = self._cache.get(key)
         if base is None:  # the incumbent's run up to just past the restart: its history
             inc_static = self.static_state(incumbent_full)  # from the design
+            tail = restart_x + BASE_TAIL_M
             base = simulate(s.model, inc_static, s.basis, save_state_at=restart_x,
-                            x_end=restart_x + BASE_TAIL_M, **kw)  # fmt: skip
+                            x_end=tail if tail < self.x_grid[-1] else None, **kw)  # fmt: skip
             self._cache[key] = base
             while len(self._cache) > self._cache_size:
                 self._cache.popitem(last=False)

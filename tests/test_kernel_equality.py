@@ -57,7 +57,9 @@ def _max_diff(a: np.ndarray, b: np.ndarray) -> float:
 @pytest.mark.parametrize("name", [n for n in RUNS if n.startswith("f64")])
 def test_float64_rows_equal_before_split(small, before, name):
     out = run_outputs(small, **RUNS[name])
-    for k, tol in (("contact_force_filtered", 1e-8), ("contact_force_wire", 1e-7)):
+    # N: 1e-8 held for the filtered force with the default BLAS threads (3.6e-9 for the
+    # dropper-correction run) but not with OMP_NUM_THREADS=1 (1.2e-8): the summation order
+    for k, tol in (("contact_force_filtered", 3e-8), ("contact_force_wire", 1e-7)):
         d = _max_diff(out[k], before[f"{name}/{k}"])
         print(f"{name} {k}: max |diff| = {d:.2e} N")
         assert d <= tol, k  # N: rounding of the heights and of the inputs, see the module doc

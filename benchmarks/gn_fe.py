@@ -412,6 +412,17 @@ def cmd_posterior(args, config) -> None:
               f"{len(rows) * n} parameters")  # fmt: skip
 
 
+def _force_only_gn(args):
+    """The GN setup of the force record of the first seed's as-built draw (no survey)."""
+    from problem.gn import build_gn
+    from problem.spec import IdentificationSpec, Observation
+
+    fspec, setup = _setup(args.cache_dir)
+    ref, _ = _reference(Path(args.work), setup, args.seeds[0], args.force_std, args.draw, "none",
+                        None)  # fmt: skip
+    return build_gn(IdentificationSpec(fspec, (Observation("force", str(ref)),), "GN", spans=SPANS))
+
+
 def _central_columns(ev, theta: np.ndarray, h: float, value) -> list[np.ndarray]:
     """Full-run central differences (float64 rows, step ``h`` m) of ``value(result)`` for
     every parameter of ``theta``."""
@@ -432,13 +443,8 @@ def cmd_jacobian(args, config) -> None:
     from inverse.evaluator import SerialEvaluator
     from inverse.gauss_newton import GNConfig, _Window
     from inverse.replay import ReplayingEvaluator
-    from problem.gn import build_gn
-    from problem.spec import IdentificationSpec, Observation
 
-    fspec, setup = _setup(args.cache_dir)
-    work = Path(args.work)
-    ref, _ = _reference(work, setup, args.seeds[0], args.force_std, args.draw, "none", None)
-    gn = build_gn(IdentificationSpec(fspec, (Observation("force", str(ref)),), "GN", spans=SPANS))
+    gn = _force_only_gn(args)
     par, obs = gn.problem.parameters, gn.problem.observations
     n = len(par)
     ev = ReplayingEvaluator(SerialEvaluator(gn.forward_factory.build()))
@@ -474,13 +480,8 @@ def cmd_locality(args, config) -> None:
     (x + L: what a truncated column leaves out); then restarted forward differences compared
     with the full-run column on the rows behind the restart only (the hand-over of state)."""
     from inverse.evaluator import EvalRequest, SerialEvaluator
-    from problem.gn import build_gn
-    from problem.spec import IdentificationSpec, Observation
 
-    fspec, setup = _setup(args.cache_dir)
-    work = Path(args.work)
-    ref, _ = _reference(work, setup, args.seeds[0], args.force_std, args.draw, "none", None)
-    gn = build_gn(IdentificationSpec(fspec, (Observation("force", str(ref)),), "GN", spans=SPANS))
+    gn = _force_only_gn(args)
     par = gn.problem.parameters
     fwd = gn.forward_factory.build()
     ev = SerialEvaluator(fwd)
@@ -492,10 +493,10 @@ def cmd_locality(args, config) -> None:
           f"central differences {1e3 * h:g} mm")  # fmt: skip
     head = " | ".join([f"ahead of span - {m:g} m" for m in margins]
                       + [f"behind x + {L:g} m" for L in lengths])  # fmt: skip
+    x0 = par.x[par.span == par.span[0]].min()  # m, the span's first parameter
     for label, theta in (("truth", gn.truth), ("design", np.zeros(n))):
         base = ev.map([EvalRequest(theta.copy(), jacobian=True)])[0].force
         cols = _central_columns(ev, theta, h, lambda r: r.force)
-        x0 = par.x[par.span == par.span[0]].min()
         print(f"\n{label}: share of each column's squared norm (max / median over {n} columns)")
         print(f"| column norm (N/m RMS) | {head} |\n|---" + "|---" * (len(margins) + len(lengths))
               + "|")  # fmt: skip
@@ -524,9 +525,9 @@ def cmd_locality(args, config) -> None:
                 tp[i] += h
                 reqs.append(EvalRequest(tp, xr, theta.copy(), None, False, True))
             behind, ahead = [], []
+            b = x >= xr
             for c, r in zip(cols, ev.map(reqs), strict=True):
                 cr = (r.force - base) / h
-                b = x >= xr
                 behind.append(np.linalg.norm((cr - c)[b]) / np.linalg.norm(c))
                 ahead.append(np.linalg.norm((cr - c)[~b]) / np.linalg.norm(c))
             print(

@@ -46,7 +46,7 @@ class ForwardSetup:
     @property
     def fingerprint(self) -> str:
         """Identifies the discretisation, basis and restart revision (for journals)."""
-        from fem.dynamics import RESTART_REVISION
+        from fem.dynamics import RESTART_REVISION  # here: importing it loads numba (about 1 s)
 
         h = hashlib.sha256(self.model.fingerprint().encode())
         h.update(f"restart{RESTART_REVISION}".encode())

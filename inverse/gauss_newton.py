@@ -65,7 +65,9 @@ __all__ = [
     "GNResult",
     "JointPosterior",
     "WindowResult",
+    "AlignmentChoice",
     "align_nuisances",
+    "aligned_first_stage",
     "gn_result",
     "identify_gn",
     "jacobian_at",
@@ -77,8 +79,21 @@ __all__ = [
 # the optimiser's revision, part of a run's resume key: a change of its logic that takes another
 # path from the same config must not replay (and then contradict) an older run's journals
 # 2: swaps after a crawling descent, a step budget per descent (session 5); 3: a new descent
-# of a window starts at the damping of the last accepted step, not at lambda0 (session 6)
-GN_REVISION = 3
+# of a window starts at the damping of the last accepted step, not at lambda0 (session 6);
+# 4: the damping follows a trust radius with MINPACK's updates; align_first compares the
+# first stage from the recorded and from the fitted alignment (session 7)
+GN_REVISION = 4
+
+
+def _parabola_shrink(slope: float, phi0: float, phi1: float) -> float:
+    """Length factor in [0.1, 0.5] of the next step after a poor one: the minimum of the
+    parabola with value ``phi0`` and slope ``slope`` (< 0) at 0 and value ``phi1`` at 1."""
+    if not np.isfinite(phi1):
+        return 0.1
+    curvature = phi1 - phi0 - slope
+    if slope >= 0 or curvature <= 0:
+        return 0.5
+    return float(np.clip(-0.5 * slope / curvature, 0.1, 0.5))
 
 
 @dataclass(frozen=True)
@@ -123,12 +138,15 @@ class GNConfig:
     static_first : with static data (surveys) and dynamic data (records), first fit the static
         data alone (static solves only, cheap, nearly linear), window by window, and start the
         fit of all data from there: a survey brings the start into the force's basin.
-    align_first : before the fits of the geometry to the records, fit the records' nuisances
-        (offset, shift, stretch) alone at the start geometry, on the records low-passed at the
-        lowest continuation cutoff (one full run: the nuisances' columns are analytic). Off by
-        default: on ca220-small it recovered a record 0.3 m and 0.2 % off (seed 6; without it
-        the geometry went to the exchanged-wire basin) but sent an aligned one (seed 1) into a
-        wrong basin: the start geometry's force is too far from the record's to align on.
+    align_first : with records whose nuisances (offset, shift, stretch) are estimated, fit the
+        nuisances alone at the start geometry on the records low-passed at the lowest
+        continuation cutoff (one full run: the nuisances' columns are analytic), then run the
+        first continuation stage twice, from the recorded alignment and from the fitted one,
+        and go on from the one with the lower Phi at its end (:func:`aligned_first_stage`).
+        Either start alone fails on ca220-small: without alignment a record 0.3 m and 0.2 %
+        off (seed 6) went to the exchanged-wire basin; aligned at the design, an aligned
+        record (seed 1) went to a wrong basin. Costs one more first stage; without a
+        continuation stage (``cutoffs``) there is nothing to compare after, and it does nothing.
     pair_means_first : with dynamic data and twin-wire pairs, fit all data with each pair tied
         to its mean first (the half-differences kept from the previous stage; a linear
         reparametrisation, :mod:`inverse.gn_ties`), window by window, then free every
@@ -439,8 +457,10 @@ class _Window:
         th[self.free] = z[: self.free.size]
         return th, z[self.free.size :].copy()
 
-    def step(self, s: _State, J: np.ndarray, lam: float) -> tuple[np.ndarray, float]:
-        """Projected LM step (dz, predicted decrease of Phi) for damping ``lam``."""
+    def _steps(self, s: _State, J: np.ndarray):
+        """The projected LM step as a function of the damping ``lam``, for one state and
+        Jacobian: ``at(lam) -> (dz, predicted decrease of Phi, slope)``, slope = dPhi/dalpha
+        at alpha = 0 along ``dz`` (of the linear model; negative)."""
         z = self.z_of(s)
         A = np.vstack([J, np.diag(1.0 / self.scale)])
         b = np.concatenate([s.residual_w, (z - self.mean) / self.scale])
@@ -449,17 +469,46 @@ class _Window:
         tol = 1e-12 * (self.hi - self.lo)
         held = ((z <= self.lo + tol) & (g > 0)) | ((z >= self.hi - tol) & (g < 0))
         f = ~held
-        dz = np.zeros_like(z)
-        if f.any():
-            Hf = H[np.ix_(f, f)]
-            dz[f] = np.linalg.solve(Hf + lam * np.diag(np.diag(Hf)), -g[f])
-        if self.cfg.max_step is not None:
-            longest = np.max(np.abs(dz) / self.scale)
-            if longest > self.cfg.max_step:
-                dz *= self.cfg.max_step / longest
-        dz = np.clip(z + dz, self.lo, self.hi) - z
-        predicted = float(b @ b - np.sum((b + A @ dz) ** 2))
-        return dz, predicted
+        Hf = H[np.ix_(f, f)]
+        d = np.diag(np.diag(Hf))
+
+        def at(lam: float) -> tuple[np.ndarray, float, float]:
+            dz = np.zeros_like(z)
+            if f.any():
+                dz[f] = np.linalg.solve(Hf + lam * d, -g[f])
+            if self.cfg.max_step is not None:
+                longest = np.max(np.abs(dz) / self.scale)
+                if longest > self.cfg.max_step:
+                    dz *= self.cfg.max_step / longest
+            dz = np.clip(z + dz, self.lo, self.hi) - z
+            Adz = A @ dz
+            predicted = float(b @ b - np.sum((b + Adz) ** 2))
+            return dz, predicted, float(2.0 * b @ Adz)
+
+        return at
+
+    def length(self, dz: np.ndarray) -> float:
+        """Step length in prior-std units (2-norm)."""
+        return float(np.linalg.norm(dz / self.scale))
+
+    def damping_for_length(self, steps, lam: float, target: float) -> float:
+        """The damping whose step is ``target`` long (prior-std units): the trust radius of a
+        Levenberg-Marquardt step, found by bisection in log(lambda) above ``lam``."""
+        lo = max(lam, 1e-9)
+        hi = lo
+        for _ in range(60):
+            hi *= 10.0
+            if self.length(steps(hi)[0]) <= target:
+                break
+        for _ in range(40):
+            mid = np.sqrt(lo * hi)
+            if self.length(steps(mid)[0]) > target:
+                lo = mid
+            else:
+                hi = mid
+            if hi / lo < 1.05:
+                break
+        return hi
 
     # swap trial --------------------------------------------------------------------------
     def swap_trial(self, s: _State) -> tuple[_State | None, int, list[_State]]:
@@ -536,9 +585,9 @@ class _Window:
             stats["multistarts"] += 1
             J = self.jacobian(t)
             stats["iterations"] += 1
-            lam, grow = lam0, 2.0
+            lam = lam0
             for _ in range(self.cfg.multistart_iterations):
-                u, lam, grow, stalled = self.trial(t, J, lam, grow, stats)
+                u, lam, stalled = self.trial(t, J, lam, stats)
                 if stalled:
                     break
                 t = u
@@ -626,19 +675,28 @@ class _Window:
         """Smallest decrease of Phi worth another step at ``s``."""
         return max(self.cfg.ftol * s.objective, self.cfg.chi2_tol)
 
-    def trial(self, s: _State, J: np.ndarray, lam: float, grow: float, stats: dict):
-        """Damped steps from ``s`` until one lowers Phi: ``(state, lam, grow, stalled)``.
+    def trial(self, s: _State, J: np.ndarray, lam: float, stats: dict):
+        """Damped steps from ``s`` until one lowers Phi: ``(state, lam, stalled)``.
 
         ``stalled`` is None with an accepted state, else why no step was taken: ``"xtol"``
         (step too short), ``"ftol"`` (predicted decrease too small), ``"no_decrease"``
         (``max_rejections`` trial runs in a row did not lower Phi).
+
+        The damping follows a trust radius, as MINPACK's ``lmder`` does (Moré 1978): after a
+        step whose gain ratio rho (actual / predicted decrease) is at least 0.75 the radius
+        doubles (lambda halves); between 0.25 and 0.75 it is kept; below 0.25, and after a
+        rejected step, the next step is as long as the minimum of the parabola through Phi at
+        0 (value and slope) and at the trial, between 0.1 and 0.5 of the step's length. The
+        fixed growth of lambda after a rejection (x2, then x4, ...) took two rejections on
+        average to reach a step the forward accepts (session 6).
         """
+        steps = self._steps(s, J)
         for _ in range(self.cfg.max_rejections):
-            dz, predicted = self.step(s, J, lam)
-            if np.linalg.norm(dz / self.scale) < self.cfg.xtol:
-                return s, lam, grow, "xtol"
+            dz, predicted, slope = steps(lam)
+            if self.length(dz) < self.cfg.xtol:
+                return s, lam, "xtol"
             if predicted < self.enough(s):
-                return s, lam, grow, "ftol"
+                return s, lam, "ftol"
             th, q = self.split(s, self.z_of(s) + dz)
             if np.array_equal(th, s.theta):  # only nuisances moved: no simulation needed
                 t = _State(self.p, th, q, s.result)
@@ -648,13 +706,20 @@ class _Window:
             stats["history"].append(
                 {"objective": s.objective, "trial": t.objective, "lambda": lam, "rho": rho}
             )
-            if rho > 1e-4 and np.isfinite(t.objective):
+            accepted = rho > 1e-4 and np.isfinite(t.objective)
+            if accepted and rho >= 0.75:
+                lam_next = 0.5 * lam
+            elif accepted and rho >= 0.25:
+                lam_next = lam
+            else:
+                shrink = _parabola_shrink(slope, s.objective, t.objective)
+                lam_next = self.damping_for_length(steps, lam, shrink * self.length(dz))
+            if accepted:
                 stats["accepted"] += 1
-                return t, lam * max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3), 2.0, None
+                return t, lam_next, None
             stats["rejected"] += 1
-            lam = max(lam, 1e-6) * grow
-            grow *= 2.0
-        return s, lam, grow, "no_decrease"
+            lam = lam_next
+        return s, lam, "no_decrease"
 
     def solve(self, s: _State) -> tuple[_State, np.ndarray, dict]:
         cfg = self.cfg
@@ -671,7 +736,7 @@ class _Window:
         }
         J = self.jacobian(s)
         stats["iterations"] += 1
-        lam, grow = cfg.lambda0, 2.0
+        lam = cfg.lambda0
         # the damping after the last accepted step: where a new descent of this window (after
         # a swap, from a multistart) begins; from lambda0 each began with 2-3 rejected trials
         lam_ok = cfg.lambda0
@@ -683,7 +748,7 @@ class _Window:
                 if steps >= cfg.max_iterations:
                     stalled = "max_iterations"
                     break
-                t, lam, grow, stalled = self.trial(s, J, lam, grow, stats)
+                t, lam, stalled = self.trial(s, J, lam, stats)
                 if stalled:
                     break
                 lam_ok = lam
@@ -715,7 +780,7 @@ class _Window:
             s = swapped
             J = self.jacobian(s)
             stats["iterations"] += 1
-            lam, grow = lam_ok, 2.0
+            lam = lam_ok
             steps = 0  # a new descent from the swapped state, with its own step budget
         s, J = self.polish(s, J, stats)
         stats["stop_reason"] = reason
@@ -849,6 +914,60 @@ def align_nuisances(
     return s.nuisance
 
 
+@dataclass
+class AlignmentChoice:
+    """The outcome of :func:`aligned_first_stage`.
+
+    windows : the kept first-stage windows; fitted : the nuisances fitted at the start;
+    objectives : Phi at the end of the stage from the recorded and from the fitted alignment;
+    kept : ``"recorded"`` or ``"fitted"``.
+    """
+
+    windows: list[WindowResult]
+    fitted: np.ndarray
+    objectives: tuple[float, float]
+    kept: str
+
+
+def aligned_first_stage(
+    problem: GNProblem,
+    evaluator: ReplayingEvaluator,
+    plan: list[tuple[int, ...]],
+    theta: np.ndarray,
+    nuisance: np.ndarray,
+    cfg: GNConfig,
+    use_journal,
+    solve=None,
+) -> AlignmentChoice | None:
+    """``GNConfig.align_first``: the nuisances fitted alone at ``theta`` (m; journal part
+    ``align``), then the first continuation stage, window by window, from the recorded
+    alignment ``nuisance`` (parts ``lowpass-<c>Hz-w<k>``, as without alignment) and from the
+    fitted one (``aligned-lowpass-<c>Hz-w<k>``); the stage whose last window ends at the lower
+    Phi is kept. ``use_journal(part)`` switches the evaluator's journal; ``solve`` solves one
+    window (default :func:`solve_window`). None when no cutoff applies to the records."""
+    cuts = continuation_cutoffs(cfg.cutoffs, problem.observations)
+    if not cuts:
+        return None
+    solve = solve or (lambda pr, ev, spans, th, q: solve_window(pr, ev, spans, th, q, cfg))
+    use_journal("align")
+    fitted = align_nuisances(problem, evaluator, theta, nuisance, cfg)
+    label = f"lowpass-{cuts[0]:g}Hz"
+    staged = GNProblem(problem.parameters, low_passed_observations(problem.observations, cuts[0]))
+    runs = []
+    for prefix, q in (("", nuisance), ("aligned-", fitted)):
+        windows, th = [], theta
+        for k, spans in enumerate(plan):
+            use_journal(f"{prefix}{label}-w{k}")
+            w = solve(staged, evaluator, spans, th, q)
+            w.stage = label if w.stage != "pairs" else f"{label}-pairs"
+            windows.append(w)
+            th, q = w.theta, w.nuisance
+        runs.append(windows)
+    objectives = (float(runs[0][-1].objective), float(runs[1][-1].objective))
+    keep = int(objectives[1] < objectives[0])
+    return AlignmentChoice(runs[keep], fitted, objectives, ("recorded", "fitted")[keep])
+
+
 def jacobian_at(
     problem: GNProblem,
     evaluator: Evaluator,
@@ -925,23 +1044,34 @@ def identify_gn(
             w.stage = "static"
             windows.append(w)
             theta = w.theta
-    if cfg.align_first and obs.dynamic and obs.n_nuisance:
-        ev.use_journal(_window_journal(journal_dir, key, "align"))
-        q = align_nuisances(problem, ev, theta, q, cfg)
     stages = [(f"lowpass-{c:g}Hz", c) for c in continuation_cutoffs(cfg.cutoffs, obs)]
     if cfg.pair_means_first and par.pairs and obs.dynamic:
         stages.append(("pairs", None))
+    pairs = cfg.pair_means_first and bool(par.pairs)
+
+    def solve(pr, e, spans, th, qq):
+        if pairs:
+            return _pair_mean_window(pr, e, spans, th, qq, cfg)
+        return solve_window(pr, e, spans, th, qq, cfg)
+
+    if cfg.align_first and obs.dynamic and obs.n_nuisance:
+
+        def use_journal(part: str) -> None:
+            ev.use_journal(_window_journal(journal_dir, key, part))
+
+        choice = aligned_first_stage(problem, ev, plan, theta, q, cfg, use_journal, solve)
+        if choice is not None:
+            windows += choice.windows
+            theta, q = choice.windows[-1].theta, choice.windows[-1].nuisance
+            stages = stages[1:]
     for label, cutoff in stages:
         staged = problem
         if cutoff is not None:
             staged = GNProblem(par, low_passed_observations(obs, cutoff))
         for k, spans in enumerate(plan):
             ev.use_journal(_window_journal(journal_dir, key, f"{label}-w{k}"))
-            if cfg.pair_means_first and par.pairs:
-                w = _pair_mean_window(staged, ev, spans, theta, q, cfg)
-            else:
-                w = solve_window(staged, ev, spans, theta, q, cfg)
-            w.stage = label if cfg.pair_means_first is False or cutoff is None else f"{label}-pairs"
+            w = solve(staged, ev, spans, theta, q)
+            w.stage = label if not pairs or cutoff is None else f"{label}-pairs"
             windows.append(w)
             theta, q = w.theta, w.nuisance
     final_windows = []

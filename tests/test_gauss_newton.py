@@ -9,7 +9,7 @@ import pytest
 from inverse.errors import UserError
 from inverse.evaluator import ForwardResult, SerialEvaluator
 from inverse.force_residual import filter_noise
-from inverse.gauss_newton import GNConfig, GNProblem, identify_gn, jacobian_at
+from inverse.gauss_newton import GNConfig, GNProblem, _parabola_shrink, identify_gn, jacobian_at
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.survey import Survey, SurveyObservation
@@ -500,3 +500,36 @@ def test_measured_curvature_is_the_exact_hessian_of_a_nonlinear_toy():
     np.testing.assert_allclose(res.theta, th, rtol=0, atol=1e-9)
     want = np.linalg.inv(h_u) * np.outer(par.prior_std, par.prior_std)
     np.testing.assert_allclose(res.covariance, want, rtol=0.02, atol=0.02 * np.abs(want).max())
+
+
+def test_parabola_shrink_is_the_minimum_of_the_interpolating_parabola():
+    # Phi(a) = 1 - 2a + 3a^2: slope -2 at 0, Phi(1) = 2, minimum at a = 1/3
+    assert _parabola_shrink(-2.0, 1.0, 2.0) == pytest.approx(1.0 / 3.0)
+    assert _parabola_shrink(-2.0, 1.0, 100.0) == 0.1  # a blow-up: the shortest allowed
+    assert _parabola_shrink(-2.0, 1.0, np.inf) == 0.1
+    assert _parabola_shrink(-2.0, 1.0, -1.5) == 0.5  # no curvature seen: half the step
+
+
+def test_damping_follows_the_trust_radius_updates():
+    par = dropper_parameters()
+    x = model_grid(160.0)
+    toy = CausalToy(par, x, nonlinear=10.0)
+    truth = np.random.default_rng(12).uniform(-0.025, 0.025, len(par))
+    obs = RecordObservation(
+        "ref", x, x, toy.force(truth), (10, 150), SPEED, DT, 2.0, butter_lowpass, estimate=()
+    )
+    cfg = GNConfig(swap_trials=False, lambda0=1e-6)  # a first step too long: rejected
+    res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=cfg)
+    hist = res.windows[0].history
+    rejected = [h for h in hist if not h["rho"] > 1e-4]
+    assert rejected, "the toy must be nonlinear enough to reject a step"
+    for h, nxt in zip(hist, hist[1:], strict=False):
+        if nxt["objective"] != h["trial"] and nxt["objective"] != h["objective"]:
+            continue  # the window moved on (a new Jacobian at a swapped point): not a successor
+        if h["rho"] >= 0.75:
+            assert nxt["lambda"] == pytest.approx(0.5 * h["lambda"])
+        elif h["rho"] >= 0.25:
+            assert nxt["lambda"] == pytest.approx(h["lambda"])
+        else:  # a poor or rejected step: a shorter one next, so more damping
+            assert nxt["lambda"] > h["lambda"]
+    assert res.fit.chi2[0] < 1.0

@@ -81,7 +81,8 @@ __all__ = [
 # 2: swaps after a crawling descent, a step budget per descent (session 5); 3: a new descent
 # of a window starts at the damping of the last accepted step, not at lambda0 (session 6);
 # 4: the damping follows a trust radius with MINPACK's updates; align_first compares the
-# first stage from the recorded and from the fitted alignment (session 7)
+# first stage from the recorded and from the fitted alignment; a swap or multistart is kept
+# only if it lowers Phi by swap_min_decrease (session 7)
 GN_REVISION = 4
 
 
@@ -121,6 +122,10 @@ class GNConfig:
         down to it, direction kept); None = no cap (damping alone controls the step).
     swap_trials : try exchanging twin-wire pairs when the descent stalls.
     max_swap_rounds : swap rounds per window. swap_min_difference : m, pairs closer are skipped.
+    swap_min_decrease : a swap or a multistart end point is kept only if it lowers Phi by at
+        least this (chi2 units): less is no evidence for the other basin, and each kept one
+        starts a new descent (on ca220-small seed 1, five swap rounds of the 10 Hz stage each
+        kept a multistart end point 0.1-0.2 below Phi = 3263, about 60 simulations each).
     swap_block_length : longest run of consecutive pairs exchanged together in a swap trial
         (1 = one pair at a time).
     multistart_starts, multistart_iterations, multistart_chi2 : when no swap lowers Phi and
@@ -181,6 +186,7 @@ class GNConfig:
     swap_trials: bool = True
     max_swap_rounds: int = 3
     swap_min_difference: float = 1e-4
+    swap_min_decrease: float = 1.0
     swap_block_length: int = 8
     multistart_starts: int = 0
     multistart_iterations: int = 4
@@ -227,6 +233,7 @@ class GNConfig:
         need(self.lambda0 >= 0, "lambda0", ">= 0")
         need(self.max_step is None or self.max_step > 0, "max_step", "> 0 (prior std) or null")
         need(self.swap_min_difference >= 0, "swap_min_difference", ">= 0 m")
+        need(self.swap_min_decrease >= 0, "swap_min_decrease", ">= 0 (chi2 units)")
         need(0 < self.curvature_step <= 3, "curvature_step", "in (0, 3] posterior std")
         need(
             all(c > 0 for c in self.cutoffs) and list(self.cutoffs) == sorted(self.cutoffs),
@@ -512,7 +519,8 @@ class _Window:
 
     # swap trial --------------------------------------------------------------------------
     def swap_trial(self, s: _State) -> tuple[_State | None, int, list[_State]]:
-        """Best state among the twin-wire swaps (None if none lowers Phi), trials made, and
+        """Best state among the twin-wire swaps (None if none lowers Phi by
+        ``swap_min_decrease``), trials made, and
         every candidate, lowest Phi first (the starts of :meth:`multistart`).
 
         Candidates: every run of up to ``swap_block_length`` consecutive free pairs (ordered
@@ -557,7 +565,7 @@ class _Window:
             key=lambda t: t.objective,
         )
         order = sorted(
-            (k for k, t in enumerate(states) if t.objective < s.objective),
+            (k for k, t in enumerate(states) if t.objective < self.kept_below(s)),
             key=lambda k: states[k].objective,
         )
         if not order:
@@ -595,7 +603,11 @@ class _Window:
                 stats["iterations"] += 1
             if best is None or t.objective < best.objective:
                 best = t
-        return best if best is not None and best.objective < s.objective else None
+        return best if best is not None and best.objective < self.kept_below(s) else None
+
+    def kept_below(self, s: _State) -> float:
+        """Phi below which a swap or multistart end point replaces ``s``."""
+        return s.objective - self.cfg.swap_min_decrease
 
     def polish(self, s: _State, J: np.ndarray, stats: dict) -> tuple[_State, np.ndarray]:
         """Parabolic moves along the weakest posterior directions, checked by full runs."""

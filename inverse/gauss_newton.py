@@ -930,12 +930,14 @@ def align_nuisances(
 class AlignmentChoice:
     """The outcome of :func:`aligned_first_stage`.
 
-    windows : the kept first-stage windows; fitted : the nuisances fitted at the start;
-    objectives : Phi at the end of the stage from the recorded and from the fitted alignment;
-    kept : ``"recorded"`` or ``"fitted"``.
+    windows : the kept first-stage windows; not_kept : the other start's, their stage marked
+        ``not-kept-`` (their steps count in the accepted fraction); fitted : the nuisances
+        fitted at the start; objectives : Phi at the end of the stage from the recorded and
+        from the fitted alignment; kept : ``"recorded"`` or ``"fitted"``.
     """
 
     windows: list[WindowResult]
+    not_kept: list[WindowResult]
     fitted: np.ndarray
     objectives: tuple[float, float]
     kept: str
@@ -977,7 +979,11 @@ def aligned_first_stage(
         runs.append(windows)
     objectives = (float(runs[0][-1].objective), float(runs[1][-1].objective))
     keep = int(objectives[1] < objectives[0])
-    return AlignmentChoice(runs[keep], fitted, objectives, ("recorded", "fitted")[keep])
+    for w in runs[1 - keep]:
+        w.stage = f"not-kept-{w.stage}"
+    return AlignmentChoice(
+        runs[keep], runs[1 - keep], fitted, objectives, ("recorded", "fitted")[keep]
+    )
 
 
 def jacobian_at(
@@ -1073,7 +1079,7 @@ def identify_gn(
 
         choice = aligned_first_stage(problem, ev, plan, theta, q, cfg, use_journal, solve)
         if choice is not None:
-            windows += choice.windows
+            windows += choice.not_kept + choice.windows
             theta, q = choice.windows[-1].theta, choice.windows[-1].nuisance
             stages = stages[1:]
     for label, cutoff in stages:

@@ -244,7 +244,7 @@ class GNWindowRun:
         par, cfg = problem.parameters, self.cfg
         plan = windows_of(sorted(set(par.span.tolist())), cfg.window_size, cfg.window_overlap)
         choice = aligned_first_stage(problem, self.ev, plan, self.theta, q0, cfg, use_journal)
-        self.windows += choice.windows
+        self.windows += choice.not_kept + choice.windows
         last = choice.windows[-1]
         self.theta, self.nuisance = last.theta, last.nuisance
         nu = np.array([sl.stop - sl.start for sl in obs.block_slices], dtype=float)

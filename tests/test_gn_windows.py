@@ -107,7 +107,9 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
         assert r["changed"] and all(f"s{r['spans'][0]:02d}" in n for n in r["changed"])
     names = [r["name"] for r in records]
     assert "lowpass-5Hz-window-01" in names and "lowpass-10Hz-window-02" in names
-    assert [w.stage for w in res.windows[2:4]] == ["lowpass-2Hz", "lowpass-2Hz"]
+    # the 2 Hz stage from both alignments: the one not kept first
+    assert [w.stage.removeprefix("not-kept-") for w in res.windows[2:6]] == ["lowpass-2Hz"] * 4
+    assert sum(w.stage.startswith("not-kept-") for w in res.windows) == 2
     w1 = records[names.index("window-02")]
     assert w1["name"] == "window-02" and w1["before"]["chi2_per_nu"] > w1["after"]["chi2_per_nu"]
     assert len(w1["before"]["block_residual_rms"]) == len(prob.observations.blocks)

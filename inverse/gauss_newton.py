@@ -65,9 +65,7 @@ __all__ = [
     "GNResult",
     "JointPosterior",
     "WindowResult",
-    "AlignmentChoice",
     "align_nuisances",
-    "aligned_first_stage",
     "gn_result",
     "identify_gn",
     "jacobian_at",
@@ -80,8 +78,7 @@ __all__ = [
 # path from the same config must not replay (and then contradict) an older run's journals
 # 2: swaps after a crawling descent, a step budget per descent (session 5); 3: a new descent
 # of a window starts at the damping of the last accepted step, not at lambda0 (session 6);
-# 4: the damping follows a trust radius with MINPACK's updates; align_first compares the
-# first stage from the recorded and from the fitted alignment; a swap or multistart is kept
+# 4: the damping follows a trust radius with MINPACK's updates; a swap or multistart is kept
 # only if it lowers Phi by swap_min_decrease (session 7)
 GN_REVISION = 4
 
@@ -143,15 +140,12 @@ class GNConfig:
     static_first : with static data (surveys) and dynamic data (records), first fit the static
         data alone (static solves only, cheap, nearly linear), window by window, and start the
         fit of all data from there: a survey brings the start into the force's basin.
-    align_first : with records whose nuisances (offset, shift, stretch) are estimated, fit the
-        nuisances alone at the start geometry on the records low-passed at the lowest
-        continuation cutoff (one full run: the nuisances' columns are analytic), then run the
-        first continuation stage twice, from the recorded alignment and from the fitted one,
-        and go on from the one with the lower Phi at its end (:func:`aligned_first_stage`).
-        Either start alone fails on ca220-small: without alignment a record 0.3 m and 0.2 %
-        off (seed 6) went to the exchanged-wire basin; aligned at the design, an aligned
-        record (seed 1) went to a wrong basin. Costs one more first stage; without a
-        continuation stage (``cutoffs``) there is nothing to compare after, and it does nothing.
+    align_first : before the fits of the geometry to the records, fit the records' nuisances
+        (offset, shift, stretch) alone at the start geometry, on the records low-passed at the
+        lowest continuation cutoff (one full run: the nuisances' columns are analytic). Off by
+        default: on ca220-small it recovered a record 0.3 m and 0.2 % off (seed 6; without it
+        the geometry went to the exchanged-wire basin) but sent an aligned one (seed 1) into a
+        wrong basin: the start geometry's force is too far from the record's to align on.
     pair_means_first : with dynamic data and twin-wire pairs, fit all data with each pair tied
         to its mean first (the half-differences kept from the previous stage; a linear
         reparametrisation, :mod:`inverse.gn_ties`), window by window, then free every
@@ -520,8 +514,8 @@ class _Window:
     # swap trial --------------------------------------------------------------------------
     def swap_trial(self, s: _State) -> tuple[_State | None, int, list[_State]]:
         """Best state among the twin-wire swaps (None if none lowers Phi by
-        ``swap_min_decrease``), trials made, and
-        every candidate, lowest Phi first (the starts of :meth:`multistart`).
+        ``swap_min_decrease``), trials made, and every candidate, lowest Phi first (the starts
+        of :meth:`multistart`).
 
         Candidates: every run of up to ``swap_block_length`` consecutive free pairs (ordered
         by x) exchanged together, and all pairs exchanged (the mirror image). The force sees
@@ -926,66 +920,6 @@ def align_nuisances(
     return s.nuisance
 
 
-@dataclass
-class AlignmentChoice:
-    """The outcome of :func:`aligned_first_stage`.
-
-    windows : the kept first-stage windows; not_kept : the other start's, their stage marked
-        ``not-kept-`` (their steps count in the accepted fraction); fitted : the nuisances
-        fitted at the start; objectives : Phi at the end of the stage from the recorded and
-        from the fitted alignment; kept : ``"recorded"`` or ``"fitted"``.
-    """
-
-    windows: list[WindowResult]
-    not_kept: list[WindowResult]
-    fitted: np.ndarray
-    objectives: tuple[float, float]
-    kept: str
-
-
-def aligned_first_stage(
-    problem: GNProblem,
-    evaluator: ReplayingEvaluator,
-    plan: list[tuple[int, ...]],
-    theta: np.ndarray,
-    nuisance: np.ndarray,
-    cfg: GNConfig,
-    use_journal,
-    solve=None,
-) -> AlignmentChoice | None:
-    """``GNConfig.align_first``: the nuisances fitted alone at ``theta`` (m; journal part
-    ``align``), then the first continuation stage, window by window, from the recorded
-    alignment ``nuisance`` (parts ``lowpass-<c>Hz-w<k>``, as without alignment) and from the
-    fitted one (``aligned-lowpass-<c>Hz-w<k>``); the stage whose last window ends at the lower
-    Phi is kept. ``use_journal(part)`` switches the evaluator's journal; ``solve`` solves one
-    window (default :func:`solve_window`). None when no cutoff applies to the records."""
-    cuts = continuation_cutoffs(cfg.cutoffs, problem.observations)
-    if not cuts:
-        return None
-    solve = solve or (lambda pr, ev, spans, th, q: solve_window(pr, ev, spans, th, q, cfg))
-    use_journal("align")
-    fitted = align_nuisances(problem, evaluator, theta, nuisance, cfg)
-    label = f"lowpass-{cuts[0]:g}Hz"
-    staged = GNProblem(problem.parameters, low_passed_observations(problem.observations, cuts[0]))
-    runs = []
-    for prefix, q in (("", nuisance), ("aligned-", fitted)):
-        windows, th = [], theta
-        for k, spans in enumerate(plan):
-            use_journal(f"{prefix}{label}-w{k}")
-            w = solve(staged, evaluator, spans, th, q)
-            w.stage = label if w.stage != "pairs" else f"{label}-pairs"
-            windows.append(w)
-            th, q = w.theta, w.nuisance
-        runs.append(windows)
-    objectives = (float(runs[0][-1].objective), float(runs[1][-1].objective))
-    keep = int(objectives[1] < objectives[0])
-    for w in runs[1 - keep]:
-        w.stage = f"not-kept-{w.stage}"
-    return AlignmentChoice(
-        runs[keep], runs[1 - keep], fitted, objectives, ("recorded", "fitted")[keep]
-    )
-
-
 def jacobian_at(
     problem: GNProblem,
     evaluator: Evaluator,
@@ -1062,34 +996,23 @@ def identify_gn(
             w.stage = "static"
             windows.append(w)
             theta = w.theta
+    if cfg.align_first and obs.dynamic and obs.n_nuisance:
+        ev.use_journal(_window_journal(journal_dir, key, "align"))
+        q = align_nuisances(problem, ev, theta, q, cfg)
     stages = [(f"lowpass-{c:g}Hz", c) for c in continuation_cutoffs(cfg.cutoffs, obs)]
     if cfg.pair_means_first and par.pairs and obs.dynamic:
         stages.append(("pairs", None))
-    pairs = cfg.pair_means_first and bool(par.pairs)
-
-    def solve(pr, e, spans, th, qq):
-        if pairs:
-            return _pair_mean_window(pr, e, spans, th, qq, cfg)
-        return solve_window(pr, e, spans, th, qq, cfg)
-
-    if cfg.align_first and obs.dynamic and obs.n_nuisance:
-
-        def use_journal(part: str) -> None:
-            ev.use_journal(_window_journal(journal_dir, key, part))
-
-        choice = aligned_first_stage(problem, ev, plan, theta, q, cfg, use_journal, solve)
-        if choice is not None:
-            windows += choice.not_kept + choice.windows
-            theta, q = choice.windows[-1].theta, choice.windows[-1].nuisance
-            stages = stages[1:]
     for label, cutoff in stages:
         staged = problem
         if cutoff is not None:
             staged = GNProblem(par, low_passed_observations(obs, cutoff))
         for k, spans in enumerate(plan):
             ev.use_journal(_window_journal(journal_dir, key, f"{label}-w{k}"))
-            w = solve(staged, ev, spans, theta, q)
-            w.stage = label if not pairs or cutoff is None else f"{label}-pairs"
+            if cfg.pair_means_first and par.pairs:
+                w = _pair_mean_window(staged, ev, spans, theta, q, cfg)
+            else:
+                w = solve_window(staged, ev, spans, theta, q, cfg)
+            w.stage = label if cfg.pair_means_first is False or cutoff is None else f"{label}-pairs"
             windows.append(w)
             theta, q = w.theta, w.nuisance
     final_windows = []

@@ -60,11 +60,8 @@ DEFAULT_FORCE_STD_N = 1.0  # N, raw noise std of a record that does not say
 # per data point stays above 3, up to 6 swap rounds (the right basin from the design with a
 # sparse survey); at the end, moves along the 4 weakest posterior directions checked by full
 # runs (the descent stops short there: the forward is not smooth below the 0.2 mm
-# finite-difference step). Records whose nuisances are estimated are aligned at the start and
-# the 2 Hz stage is run from both alignments (a misaligned record otherwise ends in the
-# exchanged-wire basin; aligning alone sent an aligned record to a wrong basin).
+# finite-difference step).
 FE_GN_DEFAULTS = {
-    "align_first": True,
     "restart_margin": 20.0,
     "restart_per": "span",
     "cutoffs": [2.0, 5.0, 10.0],

@@ -24,7 +24,7 @@ from inverse.gauss_newton import (
     GNProblem,
     GNResult,
     WindowResult,
-    aligned_first_stage,
+    align_nuisances,
     gn_result,
     joint_posterior,
     solve_window,
@@ -85,12 +85,9 @@ def gn_steps(problem: GNProblem, cfg: GNConfig) -> list[GNStep]:
             "config: gn.pair_means_first: not available in the windowed (flow) run; "
             "use catenary identify without --flow, or set it to false"
         )
-    cuts = continuation_cutoffs(cfg.cutoffs, obs)
-    if cfg.align_first and obs.dynamic and obs.n_nuisance and cuts:
-        # the alignment, then the first continuation stage from both alignments, in one step
-        steps.append(GNStep("align", "align", tuple(sorted({s for w in plan for s in w})), cuts[0]))
-        cuts = cuts[1:]
-    for c in cuts:
+    if cfg.align_first and obs.dynamic and obs.n_nuisance:
+        steps.append(GNStep("align", "align", tuple(sorted({s for w in plan for s in w}))))
+    for c in continuation_cutoffs(cfg.cutoffs, obs):
         steps += [GNStep(f"lowpass-{c:g}Hz-w{k}", "lowpass", w, c) for k, w in enumerate(plan)]
     steps += [GNStep(f"w{k}", "all", w) for k, w in enumerate(plan)]
     if len(plan) > 1:
@@ -186,7 +183,17 @@ class GNWindowRun:
         if step.stage == "joint":
             record = self._joint(problem, t0, before_counts)
         elif step.stage == "align":
-            record = self._align(problem)
+            q0 = self.nuisance
+            self.nuisance = align_nuisances(problem, self.ev, self.theta, q0, self.cfg)
+            run = self.ev.first_complete  # the one full run, at the start geometry
+            nu = np.array([sl.stop - sl.start for sl in obs.block_slices], dtype=float)
+            d0, d1 = (obs.predict(run, q) - obs.observed for q in (q0, self.nuisance))
+            record = {
+                "before": _fit_summary(obs, obs.whiten(d0), d0, nu),
+                "after": _fit_summary(obs, obs.whiten(d1), d1, nu),
+                "changed": [n.name for n in obs.nuisances], "max_change_m": 0.0,
+                "stop_reason": "records aligned",
+            }  # fmt: skip
         else:
             q_start = None if step.stage == "static" else self.nuisance
             theta_start = par.clip(self.theta)
@@ -225,38 +232,6 @@ class GNWindowRun:
             wall_time=time.perf_counter() - t0,
         )  # fmt: skip
         return record
-
-    def _align(self, problem: GNProblem) -> dict:
-        """The ``align`` step: :func:`~inverse.gauss_newton.aligned_first_stage` (the records'
-        nuisances fitted alone, then the first continuation stage from both alignments)."""
-        from inverse.store import Journal, run_key
-
-        obs = problem.observations
-        start = {}
-
-        def use_journal(part: str) -> None:
-            if part != "align" and "run" not in start:
-                start["run"] = self.ev.first_complete  # the align journal's one full run
-            path = self.journal_dir / f"gn-{self.key[:16]}-{part}.jsonl"
-            self.ev.use_journal(Journal(path, run_key(run=self.key, part=part)))
-
-        q0 = self.nuisance
-        par, cfg = problem.parameters, self.cfg
-        plan = windows_of(sorted(set(par.span.tolist())), cfg.window_size, cfg.window_overlap)
-        choice = aligned_first_stage(problem, self.ev, plan, self.theta, q0, cfg, use_journal)
-        self.windows += choice.not_kept + choice.windows
-        last = choice.windows[-1]
-        self.theta, self.nuisance = last.theta, last.nuisance
-        nu = np.array([sl.stop - sl.start for sl in obs.block_slices], dtype=float)
-        d0 = obs.predict(start["run"], q0) - obs.observed
-        d1 = obs.predict(start["run"], choice.fitted) - obs.observed
-        return {
-            "before": _fit_summary(obs, obs.whiten(d0), d0, nu),
-            "after": _fit_summary(obs, obs.whiten(d1), d1, nu),
-            "changed": [n.name for n in obs.nuisances], "max_change_m": 0.0,
-            "objectives": list(choice.objectives),
-            "stop_reason": f"first stage kept from the {choice.kept} alignment",
-        }  # fmt: skip
 
     def _joint(self, problem: GNProblem, t0: float, before_counts: dict) -> dict:
         obs = problem.observations

@@ -59,12 +59,9 @@ def test_steps_follow_identify_gn_and_are_named_by_span():
     assert [s.task_name for s in steps] == ["static-window-01", "static-window-02", "window-01",
                                             "window-02", "joint-posterior"]  # fmt: skip
     assert [s.label for s in gn_steps(prob, GNConfig())] == ["static-w0", "w0"]
-    aligned = gn_steps(prob, GNConfig(align_first=True, cutoffs=[5.0]))
-    # the alignment and the first continuation stage from both alignments: one step
+    aligned = gn_steps(prob, GNConfig(align_first=True))
     assert [s.label for s in aligned] == ["static-w0", "align", "w0"]
-    assert aligned[1].task_name == "align-records" and aligned[1].cutoff_hz == 5.0
-    # without continuation stages there is nothing to compare the alignments after
-    assert [s.label for s in gn_steps(prob, GNConfig(align_first=True))] == ["static-w0", "w0"]
+    assert aligned[1].task_name == "align-records"
     assert GNStep("w0", "all", (3, 4)).task_name == "window-03-04"
     steps = gn_steps(prob, GNConfig(window_size=1, cutoffs=[5.0]))
     assert [s.label for s in steps][2:4] == ["lowpass-5Hz-w0", "lowpass-5Hz-w1"]
@@ -98,18 +95,12 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     # per step: the fit got better, counts add up to the run's, changed names are the span's
     for r in records[:-1]:
         assert r["after"]["chi2"] <= r["before"]["chi2"]
-        if r["name"] == "align-records":  # the records' nuisances, then the 2 Hz stage
+        if r["name"] == "align-records":  # the records' nuisances alone
             assert r["changed"] == [n.name for n in prob.observations.nuisances]
-            assert r["stop_reason"].startswith("first stage kept from the")
-            recorded, fitted = r["objectives"]  # Phi at the end of the 2 Hz stage from each
-            assert r["stop_reason"].endswith("fitted alignment") == (fitted < recorded)
             continue
         assert r["changed"] and all(f"s{r['spans'][0]:02d}" in n for n in r["changed"])
     names = [r["name"] for r in records]
-    assert "lowpass-5Hz-window-01" in names and "lowpass-10Hz-window-02" in names
-    # the 2 Hz stage from both alignments: the one not kept first
-    assert [w.stage.removeprefix("not-kept-") for w in res.windows[2:6]] == ["lowpass-2Hz"] * 4
-    assert sum(w.stage.startswith("not-kept-") for w in res.windows) == 2
+    assert "lowpass-2Hz-window-01" in names and "lowpass-10Hz-window-02" in names
     w1 = records[names.index("window-02")]
     assert w1["name"] == "window-02" and w1["before"]["chi2_per_nu"] > w1["after"]["chi2_per_nu"]
     assert len(w1["before"]["block_residual_rms"]) == len(prob.observations.blocks)
@@ -130,23 +121,22 @@ def test_a_failed_step_runs_again_from_its_journal(tmp_path):
     prob, (par, x, _) = _problem(survey=False)
     fresh = GNWindowRun(_gn(prob), SerialEvaluator(CausalToy(par, x)), CFG, tmp_path / "a.nc")
     fresh_records = _run_all(fresh)
-    before = sum(r["counts"]["simulations"] for r in fresh_records[:2])
-    crashing = CausalToy(par, x, fail_after=before + 10)  # inside window 2 of the 5 Hz stage
+    crashing = CausalToy(par, x, fail_after=60)  # inside window 2
     run = GNWindowRun(_gn(prob), SerialEvaluator(crashing), CFG, tmp_path / "b.nc")
-    assert [s.label for s in run.steps[:3]] == ["align", "lowpass-5Hz-w0", "lowpass-5Hz-w1"]
+    assert [s.label for s in run.steps[:3]] == ["align", "lowpass-2Hz-w0", "lowpass-2Hz-w1"]
     done = sum(run.run_step(s)["counts"]["simulations"] for s in run.steps[:2])
-    assert done == before and crashing.calls == before
+    assert crashing.calls < 60
     with pytest.raises(RuntimeError, match="simulated crash"):
         run.run_step(run.steps[2])
     theta_w0 = run.theta.copy()
-    np.testing.assert_array_equal(theta_w0, run.windows[-1].theta)  # state kept at the start
+    np.testing.assert_array_equal(theta_w0, run.windows[0].theta)  # state kept at the start
     run.ev.evaluator = SerialEvaluator(healthy := CausalToy(par, x))
     second = run.run_step(run.steps[2])
     for step in run.steps[3:]:
         run.run_step(step)
     # the journal holds the batches finished before the crash (a batch is journaled whole)
     replayed = second["counts"]["replayed"]
-    assert 0 < replayed <= 10
+    assert 0 < replayed <= 60 - done
     assert second["counts"]["simulations"] == fresh_records[2]["counts"]["simulations"]
     np.testing.assert_array_equal(run.result().theta, fresh.result().theta)
     np.testing.assert_array_equal(run.result().covariance, fresh.result().covariance)

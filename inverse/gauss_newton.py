@@ -78,8 +78,7 @@ __all__ = [
 # path from the same config must not replay (and then contradict) an older run's journals
 # 2: swaps after a crawling descent, a step budget per descent (session 5); 3: a new descent
 # of a window starts at the damping of the last accepted step, not at lambda0 (session 6);
-# 4: the damping follows a trust radius with MINPACK's updates; a swap or multistart is kept
-# only if it lowers Phi by swap_min_decrease (session 7)
+# 4: the damping follows a trust radius with MINPACK's updates (session 7)
 GN_REVISION = 4
 
 
@@ -119,10 +118,11 @@ class GNConfig:
         down to it, direction kept); None = no cap (damping alone controls the step).
     swap_trials : try exchanging twin-wire pairs when the descent stalls.
     max_swap_rounds : swap rounds per window. swap_min_difference : m, pairs closer are skipped.
-    swap_min_decrease : a swap or a multistart end point is kept only if it lowers Phi by at
-        least this (chi2 units): less is no evidence for the other basin, and each kept one
-        starts a new descent (on ca220-small seed 1, five swap rounds of the 10 Hz stage each
-        kept a multistart end point 0.1-0.2 below Phi = 3263, about 60 simulations each).
+    swap_min_decrease : a swap or a multistart end point is kept only if it lowers Phi by more
+        than this (chi2 units). 0 by default: at 1, on ca220-small seed 1 the 10 Hz stage no
+        longer kept five end points each 0.1-0.2 below Phi = 3263, the steps accepted rose to
+        85 % and the simulations fell by 20 %, but the run ended in a worse basin (chi2/nu
+        7.3 against 1.2; docs/gauss-newton.md, "Session 7").
     swap_block_length : longest run of consecutive pairs exchanged together in a swap trial
         (1 = one pair at a time).
     multistart_starts, multistart_iterations, multistart_chi2 : when no swap lowers Phi and
@@ -180,7 +180,7 @@ class GNConfig:
     swap_trials: bool = True
     max_swap_rounds: int = 3
     swap_min_difference: float = 1e-4
-    swap_min_decrease: float = 1.0
+    swap_min_decrease: float = 0.0
     swap_block_length: int = 8
     multistart_starts: int = 0
     multistart_iterations: int = 4

@@ -533,3 +533,28 @@ def test_damping_follows_the_trust_radius_updates():
         else:  # a poor or rejected step: a shorter one next, so more damping
             assert nxt["lambda"] > h["lambda"]
     assert res.fit.chi2[0] < 1.0
+
+
+def test_a_swap_is_kept_only_if_it_lowers_phi_by_swap_min_decrease():
+    x = model_grid(80.0)
+    toy = SwapToy(x)
+    par = pair_parameters()
+    truth = np.array([0.015, -0.010])
+    obs = RecordObservation(
+        "ref", x, x, toy.force(truth), (5.0, 75.0), SPEED, DT, 0.5, None, estimate=()
+    )
+    prob = GNProblem(par, ObservationSet([obs]))
+    runs = {
+        d: identify_gn(
+            prob,
+            SerialEvaluator(SwapToy(x)),
+            theta0=truth[::-1].copy(),
+            config=GNConfig(swap_min_decrease=d),
+        )  # fmt: skip
+        for d in (0.0, 1e9)
+    }
+    assert runs[0.0].windows[0].swaps_accepted == 1
+    gain = runs[0.0].windows[0].history[0]["objective"] - runs[0.0].objective
+    assert gain > 1.0  # the swap's gain, far below 1e9
+    assert runs[1e9].windows[0].swaps_accepted == 0
+    assert np.abs(runs[1e9].theta - truth).max() > 0.02

@@ -1,17 +1,22 @@
 """Per parameter group (L_d, H_mw, H_sa, Y_sa): the figures of an identification against its
 truth, from ``identify.nc`` files (GN or BO) of a synthetic reference.
 
-    python benchmarks/identify_report.py gn-ds2.nc [a4.nc ...]
+    python benchmarks/identify_report.py gn-ds2.nc [a4.nc ...] [--stages]
 
 Prints, per file and group: RMS error (mm), mean posterior std (mm), how many truths lie inside
 the 95 % intervals (GN: parameters with identifiability >= 0.5 and not at a bound), the number
 at a bound, beside the design's RMS error (every estimate 0: not identifying at all); then
-chi2/nu per data block and the simulation counts.
+chi2/nu per data block and the simulation counts. ``--stages`` (GN) adds the per-group RMS
+error at the end of each stage (static, each continuation cutoff, the full band), read from the
+run's journals beside the file (``<stem>.gn-journal``): a window's first evaluation is at its
+start, which is where the window before it ended.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
 import numpy as np
 import xarray as xr
@@ -62,12 +67,56 @@ def report(path: str) -> list[str]:
     return lines
 
 
+def _errors(names: list[str], theta: np.ndarray, truth: np.ndarray) -> str:
+    out = []
+    for g in GROUPS:
+        sel = np.array([_kind(n) == g for n in names])
+        if sel.any():
+            out.append(f"{1e3 * np.sqrt(np.mean((theta[sel] - truth[sel]) ** 2)):.1f}")
+    return " | ".join(out)
+
+
+def stage_report(path: str) -> list[str]:
+    """Per-group RMS error (mm) at the end of each stage of a GN run, from its journals."""
+    with xr.open_dataset(path) as ds:
+        ds = ds.load()
+    names = [str(v) for v in ds.parameter.values]
+    truth, est = ds.true_value.values, ds.estimate.values
+    folder = Path(path).with_suffix(".gn-journal")
+    key = str(ds.attrs["run_key"])[:16]
+    stages = [str(v) for v in ds.window_stage.values]
+    parts, seen = [], {}
+    for st in stages:  # journal part of each window: static-w0, lowpass-2Hz-w3, w5, ...
+        k = seen[st] = seen.get(st, -1) + 1
+        parts.append(f"w{k}" if st == "all" else f"{st}-w{k}")
+    starts = []
+    for part in parts:
+        f = folder / f"gn-{key}-{part}.jsonl"
+        if not f.exists():
+            raise SystemExit(f"{f}: missing (the run's journals are needed for --stages)")
+        with open(f) as fh:
+            fh.readline()  # header
+            starts.append(np.array(json.loads(fh.readline())["theta"]))
+    present = [g for g in GROUPS if any(_kind(n) == g for n in names)]
+    lines = [f"{path}: RMS error (mm) at the end of each stage",
+             "| after | " + " | ".join(present) + " |", "|---|" + "---|" * len(present),
+             f"| design | {_errors(names, np.zeros_like(truth), truth)} |"]  # fmt: skip
+    ends = starts[1:] + [est]
+    for i, st in enumerate(stages):
+        if i + 1 == len(stages) or stages[i + 1] != st:  # the stage's last window
+            lines.append(f"| {st} | {_errors(names, ends[i], truth)} |")
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="+", help="identify.nc files")
+    ap.add_argument("--stages", action="store_true", help="GN: errors after each stage")
     args = ap.parse_args()
     for f in args.files:
         print("\n".join(report(f)))
+        if args.stages:
+            print("\n".join(stage_report(f)))
 
 
 if __name__ == "__main__":

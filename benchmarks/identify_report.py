@@ -9,7 +9,9 @@ at a bound, beside the design's RMS error (every estimate 0: not identifying at 
 chi2/nu per data block and the simulation counts. ``--stages`` (GN) adds the per-group RMS
 error at the end of each stage (static, each continuation cutoff, the full band), read from the
 run's journals beside the file (``<stem>.gn-journal``): a window's first evaluation is at its
-start, which is where the window before it ended.
+start, which is where the window before it ended. With ``--reference ref.nc`` (the record the
+run fitted, on the model's time grid) it adds the force misfit there: RMS (N) over the analysis
+sector of the simulated force low-passed like the record minus the record's filtered force.
 """
 
 from __future__ import annotations
@@ -76,8 +78,36 @@ def _errors(names: list[str], theta: np.ndarray, truth: np.ndarray) -> str:
     return " | ".join(out)
 
 
-def stage_report(path: str) -> list[str]:
-    """Per-group RMS error (mm) at the end of each stage of a GN run, from its journals."""
+def _force_misfit(row: dict, reference: str | None) -> str:
+    """RMS (N) of the window start's filtered force minus the record's, in its sector."""
+    if reference is None:
+        return ""
+    from fem.signal import lowpass
+    from inverse.replay import _unb64
+
+    with xr.open_dataset(reference) as ref:
+        ref = ref.load()
+    enc = row["force"]
+    (name,) = enc.keys() if "f8" not in enc else ("",)
+    enc = enc[name] if name else enc
+    if set(enc) != {"f8"}:
+        raise SystemExit("--reference: a window's first run is stored relative to another")
+    force = _unb64(enc["f8"])
+    if force.size != ref.sizes["time"]:
+        raise SystemExit(f"{reference}: time: {ref.sizes['time']} samples, the run has "
+                         f"{force.size} (not the model's grid)")  # fmt: skip
+    a, b = (float(v) for v in ref.attrs["analysis_sector_m"])
+    x = ref.x.values
+    sel = (x >= a) & (x <= b)
+    dt = float(ref.attrs["time_step_s"])
+    cut = float(ref.contact_force_filtered.attrs.get("cutoff_hz", 20.0))
+    d = lowpass(force, dt, cut)[sel] - ref.contact_force_filtered.values[sel]
+    return f" {np.sqrt(np.mean(d**2)):.2f} |"
+
+
+def stage_report(path: str, reference: str | None = None) -> list[str]:
+    """Per-group RMS error (mm) at the end of each stage of a GN run, from its journals; with
+    ``reference``, the force misfit (N RMS) there too."""
     with xr.open_dataset(path) as ds:
         ds = ds.load()
     names = [str(v) for v in ds.parameter.values]
@@ -89,22 +119,34 @@ def stage_report(path: str) -> list[str]:
     for st in stages:  # journal part of each window: static-w0, lowpass-2Hz-w3, w5, ...
         k = seen[st] = seen.get(st, -1) + 1
         parts.append(f"w{k}" if st == "all" else f"{st}-w{k}")
-    starts = []
+    starts, rows = [], []
     for part in parts:
         f = folder / f"gn-{key}-{part}.jsonl"
         if not f.exists():
             raise SystemExit(f"{f}: missing (the run's journals are needed for --stages)")
         with open(f) as fh:
             fh.readline()  # header
-            starts.append(np.array(json.loads(fh.readline())["theta"]))
+            rows.append(json.loads(fh.readline()))
+            starts.append(np.array(rows[-1]["theta"]))
     present = [g for g in GROUPS if any(_kind(n) == g for n in names)]
+    force = " force misfit (N) |" if reference else ""
     lines = [f"{path}: RMS error (mm) at the end of each stage",
-             "| after | " + " | ".join(present) + " |", "|---|" + "---|" * len(present),
-             f"| design | {_errors(names, np.zeros_like(truth), truth)} |"]  # fmt: skip
+             "| after | " + " | ".join(present) + " |" + force,
+             "|---|" + "---|" * (len(present) + bool(reference)),
+             f"| design | {_errors(names, np.zeros_like(truth), truth)} |"
+             + (" – |" if reference else "")]  # fmt: skip
     ends = starts[1:] + [est]
+    final = folder / f"gn-{key}-final.jsonl"  # the joint posterior's first run: at the estimate
+    if reference and final.exists():
+        with open(final) as fh:
+            fh.readline()
+            rows.append(json.loads(fh.readline()))
     for i, st in enumerate(stages):
         if i + 1 == len(stages) or stages[i + 1] != st:  # the stage's last window
-            lines.append(f"| {st} | {_errors(names, ends[i], truth)} |")
+            misfit = _force_misfit(rows[i + 1], reference) if i + 1 < len(rows) else " – |"
+            lines.append(
+                f"| {st} | {_errors(names, ends[i], truth)} |{misfit if reference else ''}"
+            )
     return lines
 
 
@@ -112,11 +154,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="+", help="identify.nc files")
     ap.add_argument("--stages", action="store_true", help="GN: errors after each stage")
+    ap.add_argument("--reference", default=None, help="with --stages: the record, for the force")
     args = ap.parse_args()
     for f in args.files:
         print("\n".join(report(f)))
         if args.stages:
-            print("\n".join(stage_report(f)))
+            print("\n".join(stage_report(f, args.reference)))
 
 
 if __name__ == "__main__":

@@ -85,14 +85,20 @@ def test_linear_gaussian_posterior_equals_closed_form(filtered):
     assert res.accepted_fraction >= 0.8
 
 
-def test_mildly_nonlinear_toy_converges_in_few_iterations():
+def _noise_free_causal(nonlinear: float, seed: int, half_width: float):
+    """(parameters, toy, truth, record) of a noise-free CausalToy problem, 160 m."""
     par = dropper_parameters()
     x = model_grid(160.0)
-    toy = CausalToy(par, x, nonlinear=0.3)
-    truth = np.random.default_rng(11).uniform(-0.02, 0.02, len(par))
+    toy = CausalToy(par, x, nonlinear=nonlinear)
+    truth = np.random.default_rng(seed).uniform(-half_width, half_width, len(par))
     obs = RecordObservation(
         "ref", x, x, toy.force(truth), (10, 150), SPEED, DT, 2.0, butter_lowpass, estimate=()
     )
+    return par, toy, truth, obs
+
+
+def test_mildly_nonlinear_toy_converges_in_few_iterations():
+    par, toy, truth, obs = _noise_free_causal(0.3, 11, 0.02)
     res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy))
     w = res.windows[0]
     assert w.iterations <= 6
@@ -131,18 +137,22 @@ def test_calibration_over_seeds():
     assert np.mean(accepted) >= 0.8
 
 
-@pytest.mark.parametrize("swap", [False, True])
-def test_swap_trial_leaves_the_exchanged_minimum(swap):
+def _exchanged_pair():
+    """(x, problem, truth) of the SwapToy pair, whose exchanged labelling is a local minimum."""
     x = model_grid(80.0)
-    toy = SwapToy(x)
-    par = pair_parameters()
     truth = np.array([0.015, -0.010])
     obs = RecordObservation(
-        "ref", x, x, toy.force(truth), (5.0, 75.0), SPEED, DT, 0.5, None, estimate=()
+        "ref", x, x, SwapToy(x).force(truth), (5.0, 75.0), SPEED, DT, 0.5, None, estimate=()
     )
+    return x, GNProblem(pair_parameters(), ObservationSet([obs])), truth
+
+
+@pytest.mark.parametrize("swap", [False, True])
+def test_swap_trial_leaves_the_exchanged_minimum(swap):
+    x, prob, truth = _exchanged_pair()
     res = identify_gn(
-        GNProblem(par, ObservationSet([obs])),
-        SerialEvaluator(toy),
+        prob,
+        SerialEvaluator(SwapToy(x)),
         theta0=truth[::-1].copy(),
         config=GNConfig(swap_trials=swap),
     )
@@ -511,13 +521,7 @@ def test_parabola_shrink_is_the_minimum_of_the_interpolating_parabola():
 
 
 def test_damping_follows_the_trust_radius_updates():
-    par = dropper_parameters()
-    x = model_grid(160.0)
-    toy = CausalToy(par, x, nonlinear=10.0)
-    truth = np.random.default_rng(12).uniform(-0.025, 0.025, len(par))
-    obs = RecordObservation(
-        "ref", x, x, toy.force(truth), (10, 150), SPEED, DT, 2.0, butter_lowpass, estimate=()
-    )
+    par, toy, truth, obs = _noise_free_causal(10.0, 12, 0.025)
     cfg = GNConfig(swap_trials=False, lambda0=1e-6)  # a first step too long: rejected
     res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=cfg)
     hist = res.windows[0].history
@@ -536,14 +540,7 @@ def test_damping_follows_the_trust_radius_updates():
 
 
 def test_a_swap_is_kept_only_if_it_lowers_phi_by_swap_min_decrease():
-    x = model_grid(80.0)
-    toy = SwapToy(x)
-    par = pair_parameters()
-    truth = np.array([0.015, -0.010])
-    obs = RecordObservation(
-        "ref", x, x, toy.force(truth), (5.0, 75.0), SPEED, DT, 0.5, None, estimate=()
-    )
-    prob = GNProblem(par, ObservationSet([obs]))
+    x, prob, truth = _exchanged_pair()
     runs = {
         d: identify_gn(
             prob,

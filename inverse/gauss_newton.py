@@ -17,9 +17,9 @@ all the data (the global error). Per iteration:
   ``x - restart_margin`` from the incumbent's run (causality) and truncated at
   ``x + column_length`` (samples after it are taken from the incumbent: the column has
   decayed); nuisance columns are analytic;
-- a projected Levenberg-Marquardt step (Marquardt scaling, Nielsen's damping update) on the
-  free variables not held at a bound; its trial point is evaluated by a FULL run (no restart)
-  and accepted if it lowers Phi;
+- a projected Levenberg-Marquardt step (Marquardt scaling; the damping follows a trust
+  radius with MINPACK's updates) on the free variables not held at a bound; its trial point
+  is evaluated by a FULL run (no restart) and accepted if it lowers Phi;
 - when the descent stalls, the twin-wire swap trial: each run of up to ``swap_block_length``
   consecutive free pairs exchanged, all in one batch of full runs; the best (or the union of
   the improving, non-overlapping swaps, if better) is kept if Phi drops, and the descent

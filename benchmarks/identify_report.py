@@ -83,16 +83,14 @@ def _force_misfit(row: dict, reference: str | None) -> str:
     if reference is None:
         return ""
     from fem.signal import lowpass
-    from inverse.replay import _unb64
+    from inverse.replay import decode_standalone
 
     with xr.open_dataset(reference) as ref:
         ref = ref.load()
-    enc = row["force"]
-    (name,) = enc.keys() if "f8" not in enc else ("",)
-    enc = enc[name] if name else enc
-    if set(enc) != {"f8"}:
-        raise SystemExit("--reference: a window's first run is stored relative to another")
-    force = _unb64(enc["f8"])
+    try:
+        force = decode_standalone(row["force"])
+    except ValueError as e:
+        raise SystemExit(f"--reference: a window's first run: {e}") from None
     if force.size != ref.sizes["time"]:
         raise SystemExit(f"{reference}: time: {ref.sizes['time']} samples, the run has "
                          f"{force.size} (not the model's grid)")  # fmt: skip

@@ -30,7 +30,7 @@ from inverse.errors import UserError
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
 from inverse.store import Journal, as_float_list
 
-__all__ = ["EvaluationCounts", "ReplayingEvaluator"]
+__all__ = ["EvaluationCounts", "ReplayingEvaluator", "decode_standalone"]
 
 _RECENT = 8  # evaluated points kept as bases for the diff encoding
 
@@ -91,6 +91,14 @@ def _decode(d: dict, base: np.ndarray | None) -> np.ndarray:
     out[d["lo"] : d["hi"]] = _unb64(d["f8"])
     out[d["nan_from"] :] = np.nan
     return out
+
+
+def decode_standalone(d: dict) -> np.ndarray:
+    """An array of a journal row stored without a base (e.g. a journal's first, complete run);
+    ValueError if it is stored relative to another evaluation."""
+    if "lo" in d:
+        raise ValueError("stored relative to another evaluation")
+    return _unb64(d["f8"])
 
 
 def _key(theta) -> bytes:

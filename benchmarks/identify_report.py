@@ -1,17 +1,21 @@
 """Per parameter group (L_d, H_mw, H_sa, Y_sa): the figures of an identification against its
 truth, from ``identify.nc`` files (GN or BO) of a synthetic reference.
 
-    python benchmarks/identify_report.py gn-ds2.nc [a4.nc ...] [--stages]
+    python benchmarks/identify_report.py gn-ds2.nc [a4.nc ...] [--truth ref.nc] [--stages]
 
 Prints, per file and group: RMS error (mm), mean posterior std (mm), how many truths lie inside
 the 95 % intervals (GN: parameters with identifiability >= 0.5 and not at a bound), the number
-at a bound, beside the design's RMS error (every estimate 0: not identifying at all); then
-chi2/nu per data block and the simulation counts. ``--stages`` (GN) adds the per-group RMS
-error at the end of each stage (static, each continuation cutoff, the full band), read from the
-run's journals beside the file (``<stem>.gn-journal``): a window's first evaluation is at its
-start, which is where the window before it ended. With ``--reference ref.nc`` (the record the
-run fitted, on the model's time grid) it adds the force misfit there: RMS (N) over the analysis
-sector of the simulated force low-passed like the record minus the record's filtered force.
+at a bound, beside the design's RMS error (every estimate 0: not identifying at all); then the
+RMS errors of the dropper pairs' means and half-differences, chi2/nu per data block and the
+simulation counts; for BO, ErrorFc before and after. BO results carry no truth: ``--truth``
+names the synthetic reference whose ``true_parameters`` they are compared with.
+
+``--stages`` (GN) adds the per-group RMS error at the end of each stage (static, each
+continuation cutoff, the full band), read from the run's journals beside the file
+(``<stem>.gn-journal``): a window's first evaluation is at its start, which is where the window
+before it ended. With ``--reference ref.nc`` (the record the run fitted, on the model's time
+grid) it adds the force misfit there: RMS (N) over the analysis sector of the simulated force
+low-passed like the record minus the record's filtered force (the paper's ErrorFc).
 """
 
 from __future__ import annotations
@@ -30,17 +34,50 @@ def _kind(name: str) -> str:
     return name.split(".")[0]
 
 
-def report(path: str) -> list[str]:
+def _truth(ds: xr.Dataset, path: str, names: list[str], truth_file: str | None) -> np.ndarray:
+    """True values of ``names``: the file's ``true_value`` (GN), else the synthetic reference's
+    ``true_parameters`` (``--truth ref.nc``; BO results do not carry them)."""
+    if "true_value" in ds:
+        return ds.true_value.values
+    if truth_file is None:
+        raise SystemExit(f"{path}: true_value: missing (give the synthetic reference: --truth)")
+    with xr.open_dataset(truth_file) as ref:
+        if "true_parameters" not in ref:
+            raise SystemExit(f"{truth_file}: true_parameters: missing (not a synthetic reference)")
+        table = dict(zip((str(n) for n in ref.parameter.values), ref.true_parameters.values,
+                         strict=True))  # fmt: skip
+    missing = [n for n in names if n not in table]
+    if missing:
+        raise SystemExit(f"{truth_file}: parameter: {missing[0]} missing ({len(missing)} in all)")
+    return np.array([table[n] for n in names])
+
+
+def _pair_errors(names: list[str], err: np.ndarray) -> tuple[float, float]:
+    """RMS (mm) of the pair-mean and half-difference errors of the droppers' twin pairs."""
+    pairs: dict[str, list[int]] = {}
+    for i, n in enumerate(names):
+        if _kind(n) == "L_d":
+            pairs.setdefault(n.rsplit(".", 1)[0], []).append(i)
+    both = [(i, j) for i, j in (p for p in pairs.values() if len(p) == 2)]
+    mean = np.array([0.5 * (err[i] + err[j]) for i, j in both])
+    half = np.array([0.5 * (err[i] - err[j]) for i, j in both])
+    return 1e3 * float(np.sqrt(np.mean(mean**2))), 1e3 * float(np.sqrt(np.mean(half**2)))
+
+
+def report(path: str, truth_file: str | None = None) -> list[str]:
     with xr.open_dataset(path) as ds:
         ds = ds.load()
-    if "true_value" not in ds:
-        raise SystemExit(f"{path}: true_value: missing (not a synthetic reference's result)")
     names = [str(v) for v in ds.parameter.values]
-    truth = ds.true_value.values
-    est = ds.estimate.values
+    truth = _truth(ds, path, names, truth_file)
+    est = ds.estimate.values if "estimate" in ds else ds.best_parameters.values  # GN / BO
     std = ds.posterior_std.values if "posterior_std" in ds else np.full(est.shape, np.nan)
     ident = ds.identifiability.values if "identifiability" in ds else np.ones(est.shape)
-    bound = ds.at_bound.values.astype(bool) if "at_bound" in ds else np.zeros(est.shape, bool)
+    if "at_bound" in ds:
+        bound = ds.at_bound.values.astype(bool)
+    elif "lower" in ds and "upper" in ds:  # BO
+        bound = (est <= ds.lower.values) | (est >= ds.upper.values)
+    else:
+        bound = np.zeros(est.shape, bool)
     lines = [f"{path} ({ds.attrs.get('algorithm', '?')}):",
              "| group | n | RMS error (mm) | design RMS (mm) | mean posterior std (mm) "
              "| inside 95 % | at a bound |", "|---|---|---|---|---|---|---|"]  # fmt: skip
@@ -51,11 +88,20 @@ def report(path: str) -> list[str]:
         err = est[sel] - truth[sel]
         ok = (ident[sel] >= 0.5) & ~bound[sel] & np.isfinite(std[sel])
         inside = int(np.sum(np.abs(err[ok]) <= 1.96 * std[sel][ok]))
+        has_std = bool(np.isfinite(std[sel]).any())  # BO reports no uncertainty
+        mean_std = f"{1e3 * np.nanmean(std[sel]):.3f}" if has_std else "–"
         lines.append(
             f"| {g} | {sel.sum()} | {1e3 * np.sqrt(np.mean(err**2)):.3f} | "
-            f"{1e3 * np.sqrt(np.mean(truth[sel] ** 2)):.3f} | {1e3 * np.nanmean(std[sel]):.3f} | "
-            f"{inside}/{ok.sum()} | {int(bound[sel].sum())} |"
+            f"{1e3 * np.sqrt(np.mean(truth[sel] ** 2)):.3f} | {mean_std} | "
+            f"{f'{inside}/{ok.sum()}' if has_std else '–'} | {int(bound[sel].sum())} |"
         )
+    if any(_kind(n) == "L_d" for n in names):
+        pm, hd = _pair_errors(names, est - truth)
+        lines.append(f"dropper pairs: mean {pm:.3f} mm, half-difference {hd:.3f} mm RMS error")
+    if "subproblem_global_error" in ds:  # BO: the paper's ErrorFc, and the simulations
+        lines.append(f"ErrorFc: {float(ds.initial_error):.2f} -> "
+                     f"{float(ds.subproblem_global_error.values[-1]):.2f} N; simulations "
+                     f"{int(ds.attrs['n_evaluations'])}")  # fmt: skip
     if "chi2_per_nu" in ds:
         blocks = [str(b) for b in ds.block.values]
         chi = ", ".join(f"{b}: {v:.3g}" for b, v in zip(blocks, ds.chi2_per_nu.values, strict=True))
@@ -151,11 +197,12 @@ def stage_report(path: str, reference: str | None = None) -> list[str]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="+", help="identify.nc files")
+    ap.add_argument("--truth", default=None, help="synthetic reference (for BO results)")
     ap.add_argument("--stages", action="store_true", help="GN: errors after each stage")
     ap.add_argument("--reference", default=None, help="with --stages: the record, for the force")
     args = ap.parse_args()
     for f in args.files:
-        print("\n".join(report(f)))
+        print("\n".join(report(f, args.truth)))
         if args.stages:
             print("\n".join(stage_report(f, args.reference)))
 

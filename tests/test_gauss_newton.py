@@ -406,6 +406,13 @@ def test_journal_stores_columns_exactly_as_differences_from_their_incumbent(tmp_
     # response leaves differences of rounding size, so those samples are kept: exactness first)
     assert rec["force"]["nan_from"] == np.searchsorted(toy.x, 70.0)
     assert rec["force"]["hi"] - rec["force"]["lo"] <= rec["force"]["nan_from"] < 0.75 * toy.x.size
+    # a complete run's force reads back without its base; a column's needs the base
+    from inverse.replay import decode_standalone
+
+    first_rec = Journal(tmp_path / "j.jsonl", "k").get(0)
+    np.testing.assert_array_equal(decode_standalone(first_rec["force"]), first[0].force)
+    with pytest.raises(ValueError, match="relative"):
+        decode_standalone(rec["force"])
 
 
 def test_static_data_are_fitted_first_with_static_solves():

@@ -34,6 +34,12 @@ def _kind(name: str) -> str:
     return name.split(".")[0]
 
 
+def _groups(names: list[str]) -> dict[str, np.ndarray]:
+    """The boolean mask of each parameter group present in ``names``, in GROUPS order."""
+    masks = {g: np.array([_kind(n) == g for n in names]) for g in GROUPS}
+    return {g: m for g, m in masks.items() if m.any()}
+
+
 def _truth(ds: xr.Dataset, path: str, names: list[str], truth_file: str | None) -> np.ndarray:
     """True values of ``names``: the file's ``true_value`` (GN), else the synthetic reference's
     ``true_parameters`` (``--truth ref.nc``; BO results do not carry them)."""
@@ -58,15 +64,14 @@ def _pair_errors(names: list[str], err: np.ndarray) -> tuple[float, float]:
     for i, n in enumerate(names):
         if _kind(n) == "L_d":
             pairs.setdefault(n.rsplit(".", 1)[0], []).append(i)
-    both = [(i, j) for i, j in (p for p in pairs.values() if len(p) == 2)]
+    both = [p for p in pairs.values() if len(p) == 2]
     mean = np.array([0.5 * (err[i] + err[j]) for i, j in both])
     half = np.array([0.5 * (err[i] - err[j]) for i, j in both])
     return 1e3 * float(np.sqrt(np.mean(mean**2))), 1e3 * float(np.sqrt(np.mean(half**2)))
 
 
-def report(path: str, truth_file: str | None = None) -> list[str]:
-    with xr.open_dataset(path) as ds:
-        ds = ds.load()
+def report(path: str, ds: xr.Dataset, truth_file: str | None = None) -> list[str]:
+    """The figures of the result ``ds`` (read from ``path``)."""
     names = [str(v) for v in ds.parameter.values]
     truth = _truth(ds, path, names, truth_file)
     est = ds.estimate.values if "estimate" in ds else ds.best_parameters.values  # GN / BO
@@ -81,10 +86,7 @@ def report(path: str, truth_file: str | None = None) -> list[str]:
     lines = [f"{path} ({ds.attrs.get('algorithm', '?')}):",
              "| group | n | RMS error (mm) | design RMS (mm) | mean posterior std (mm) "
              "| inside 95 % | at a bound |", "|---|---|---|---|---|---|---|"]  # fmt: skip
-    for g in GROUPS:
-        sel = np.array([_kind(n) == g for n in names])
-        if not sel.any():
-            continue
+    for g, sel in _groups(names).items():
         err = est[sel] - truth[sel]
         ok = (ident[sel] >= 0.5) & ~bound[sel] & np.isfinite(std[sel])
         inside = int(np.sum(np.abs(err[ok]) <= 1.96 * std[sel][ok]))
@@ -115,24 +117,18 @@ def report(path: str, truth_file: str | None = None) -> list[str]:
     return lines
 
 
-def _errors(names: list[str], theta: np.ndarray, truth: np.ndarray) -> str:
-    out = []
-    for g in GROUPS:
-        sel = np.array([_kind(n) == g for n in names])
-        if sel.any():
-            out.append(f"{1e3 * np.sqrt(np.mean((theta[sel] - truth[sel]) ** 2)):.1f}")
-    return " | ".join(out)
+def _errors(groups: dict[str, np.ndarray], theta: np.ndarray, truth: np.ndarray) -> str:
+    return " | ".join(
+        f"{1e3 * np.sqrt(np.mean((theta[sel] - truth[sel]) ** 2)):.1f}" for sel in groups.values()
+    )
 
 
-def _force_misfit(row: dict, reference: str | None) -> str:
-    """RMS (N) of the window start's filtered force minus the record's, in its sector."""
-    if reference is None:
-        return ""
+def _force_misfit(row: dict, ref: xr.Dataset, reference: str) -> str:
+    """RMS (N) of the window start's filtered force minus the record's (``ref``, read from
+    ``reference``), in its sector."""
     from fem.signal import lowpass
     from inverse.replay import decode_standalone
 
-    with xr.open_dataset(reference) as ref:
-        ref = ref.load()
     try:
         force = decode_standalone(row["force"])
     except ValueError as e:
@@ -149,12 +145,15 @@ def _force_misfit(row: dict, reference: str | None) -> str:
     return f" {np.sqrt(np.mean(d**2)):.2f} |"
 
 
-def stage_report(path: str, reference: str | None = None) -> list[str]:
-    """Per-group RMS error (mm) at the end of each stage of a GN run, from its journals; with
-    ``reference``, the force misfit (N RMS) there too."""
-    with xr.open_dataset(path) as ds:
-        ds = ds.load()
+def stage_report(path: str, ds: xr.Dataset, reference: str | None = None) -> list[str]:
+    """Per-group RMS error (mm) at the end of each stage of the GN run ``ds`` (read from
+    ``path``), from its journals; with ``reference``, the force misfit (N RMS) there too."""
+    ref = None
+    if reference is not None:
+        with xr.open_dataset(reference) as r:
+            ref = r.load()
     names = [str(v) for v in ds.parameter.values]
+    groups = _groups(names)
     truth, est = ds.true_value.values, ds.estimate.values
     folder = Path(path).with_suffix(".gn-journal")
     key = str(ds.attrs["run_key"])[:16]
@@ -172,12 +171,11 @@ def stage_report(path: str, reference: str | None = None) -> list[str]:
             fh.readline()  # header
             rows.append(json.loads(fh.readline()))
             starts.append(np.array(rows[-1]["theta"]))
-    present = [g for g in GROUPS if any(_kind(n) == g for n in names)]
     force = " force misfit (N) |" if reference else ""
     lines = [f"{path}: RMS error (mm) at the end of each stage",
-             "| after | " + " | ".join(present) + " |" + force,
-             "|---|" + "---|" * (len(present) + bool(reference)),
-             f"| design | {_errors(names, np.zeros_like(truth), truth)} |"
+             "| after | " + " | ".join(groups) + " |" + force,
+             "|---|" + "---|" * (len(groups) + bool(reference)),
+             f"| design | {_errors(groups, np.zeros_like(truth), truth)} |"
              + (" – |" if reference else "")]  # fmt: skip
     ends = starts[1:] + [est]
     final = folder / f"gn-{key}-final.jsonl"  # the joint posterior's first run: at the estimate
@@ -187,10 +185,10 @@ def stage_report(path: str, reference: str | None = None) -> list[str]:
             rows.append(json.loads(fh.readline()))
     for i, st in enumerate(stages):
         if i + 1 == len(stages) or stages[i + 1] != st:  # the stage's last window
-            misfit = _force_misfit(rows[i + 1], reference) if i + 1 < len(rows) else " – |"
-            lines.append(
-                f"| {st} | {_errors(names, ends[i], truth)} |{misfit if reference else ''}"
-            )
+            misfit = ""
+            if reference:
+                misfit = _force_misfit(rows[i + 1], ref, reference) if i + 1 < len(rows) else " – |"
+            lines.append(f"| {st} | {_errors(groups, ends[i], truth)} |{misfit}")
     return lines
 
 
@@ -202,9 +200,11 @@ def main() -> None:
     ap.add_argument("--reference", default=None, help="with --stages: the record, for the force")
     args = ap.parse_args()
     for f in args.files:
-        print("\n".join(report(f, args.truth)))
+        with xr.open_dataset(f) as ds:
+            ds = ds.load()
+        print("\n".join(report(f, ds, args.truth)))
         if args.stages:
-            print("\n".join(stage_report(f, args.reference)))
+            print("\n".join(stage_report(f, ds, args.reference)))
 
 
 if __name__ == "__main__":

@@ -62,6 +62,12 @@ DEFAULT_FORCE_STD_N = 1.0  # N, raw noise std of a record that does not say
 # runs (the descent stops short there: the forward is not smooth below the 0.2 mm
 # finite-difference step).
 FE_GN_DEFAULTS = {
+    # a descent ends when the linear model predicts less than 0.5 (chi2 units) for the next
+    # step: below that, most trials of the non-smooth forward are rejected (36 of 71 on
+    # ca220-small seed 1, against 11 accepted, worth 2.3 in all), and the swaps and the polish
+    # (checked by full runs) take over sooner. Measured: 89 % of steps accepted against 77 %,
+    # 45 of 48 truths inside the 95 % intervals against 42 (docs/gauss-newton.md, "Session 7")
+    "chi2_tol": 0.5,
     "restart_margin": 20.0,
     "restart_per": "span",
     "cutoffs": [2.0, 5.0, 10.0],

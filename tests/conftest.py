@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import os
+import sys
 
 import pytest
 
@@ -23,6 +24,25 @@ FAST_TOY_CONFIG = {
     },
     "schedule": {"max_inner": 1},
 }
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Under ``mpirun -n 2``, a failing MPI test aborts the job: its other rank waits in a
+    collective or in the evaluator's loop and would hang until the pytest timeout."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.failed and item.get_closest_marker("mpi") is not None:
+        from mpi4py import MPI
+
+        world = MPI.COMM_WORLD
+        if world.Get_size() > 1:
+            sys.stderr.write(
+                f"\nrank {world.Get_rank()}: {item.nodeid} failed ({report.when}), aborting "
+                f"the MPI job\n{report.longreprtext}\n"
+            )
+            sys.stderr.flush()
+            world.Abort(1)
 
 
 @pytest.fixture(scope="session")

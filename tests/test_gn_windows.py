@@ -27,7 +27,9 @@ from tests.support.gn_toys import (
     survey_points_every,
 )
 
-CFG = {"gn": {"window_size": 1, "max_iterations": 4, "align_first": True}}
+# the FE defaults on a toy, but the library's chi2_tol: the toy's windows gain less than the FE
+# default's 0.5 in some stages, and these tests check that every window moves
+CFG = {"gn": {"window_size": 1, "max_iterations": 4, "align_first": True, "chi2_tol": 1e-3}}
 
 
 def _problem(n_spans=2, survey=True):

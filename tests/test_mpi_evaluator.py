@@ -6,8 +6,6 @@ Runs serially (one rank: local evaluation) and under ``mpirun -n 2 python -m pyt
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import xarray as xr
@@ -189,18 +187,20 @@ class _FakeComm:
 
 
 def test_ranks_simulate_concurrently(pcomm):
-    """With 2 ranks a batch of 4 x 0.5 s takes ~1 s: a worker's (large, rendezvous) reply
-    must not wait until rank 0 has finished its own share (that would give ~1.5 s). The margins
-    (0.3 s a batch, 0.2 s a simulation) leave room for a loaded machine."""
+    """A worker's (large, rendezvous) reply must not wait until rank 0 has finished its own
+    share: with 4 requests of 0.5 s on 2 ranks (rank 0 takes 0 and 2, rank 1 takes 1 and 3),
+    rank 1 starts request 3 while rank 0 still sleeps in request 2 (with the wait it would
+    start 0.5 s after). Checked on the calls' own start and end times: margins on the batch's
+    wall time failed on a loaded machine."""
     delay = 0.5
     prob = _problem(delay=delay)
     reqs = _requests(prob.layout, 4, seed=5)
     with mpi_evaluator(pcomm, prob.forward_factory, timeout=60) as ev:
         if ev is not None:
             ev.map(reqs[:1] * pcomm.Get_size())  # warm-up every rank
-            t0 = time.perf_counter()
             res = ev.map(reqs)
-            wall = time.perf_counter() - t0
-            assert all(delay <= r.wall_time < delay + 0.2 for r in res)
-            expected = delay * len(range(0, 4, pcomm.Get_size()))
-            assert expected <= wall < expected + 0.3
+            assert all(r.wall_time >= delay for r in res)
+            if pcomm.Get_size() == 2:
+                assert ev.rank_simulations[1] == 2 + 1  # with the warm-up's
+                assert res[1].info["started"] < res[0].info["finished"]
+                assert res[3].info["started"] < res[2].info["finished"]

@@ -66,10 +66,12 @@ class _FaultyForward:
         if _claim(*self.hang):
             time.sleep(self.hang_seconds)
         t0 = time.perf_counter()
+        started = time.time()  # s since the epoch: comparable between ranks of one machine
         if self.delay > 0:
             time.sleep(self.delay)
         res = self.inner(req)
-        return ForwardResult(res.force, time.perf_counter() - t0, res.info)
+        info = {**res.info, "started": started, "finished": time.time()} if self.delay else res.info
+        return ForwardResult(res.force, time.perf_counter() - t0, info)
 
 
 def make_toy_forward(

@@ -102,12 +102,14 @@ def _identify(fspec, ref, survey, config: dict, out: Path, use_force: bool = Tru
 
 def _figures(res, gn, truth=None) -> dict:
     """Errors, std, coverage of the 95 % intervals (identifiability >= 0.5, not at a bound)."""
+    from inverse.gn_parameters import pair_mean_and_difference
+
     truth = gn.truth if truth is None else truth
     par = gn.problem.parameters
     n = len(par)
     err, std = res.theta - truth, res.std[:n]
     ok = (res.identifiability[:n] >= 0.5) & ~res.at_bound[:n]
-    pm = np.array([0.5 * (err[i] + err[j]) for i, j in par.pairs])
+    pm, _ = pair_mean_and_difference(err, par.pairs)
     chi = {b: float(c) for b, c in zip(res.block_names, res.fit.chi2_per_nu, strict=True)}
     out = {
         "rms_error_mm": 1e3 * float(np.sqrt(np.mean(err**2))),

@@ -22,10 +22,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from inverse.gn_parameters import pair_mean_and_difference, twin_pairs  # noqa: E402
 
 GROUPS = ("L_d", "H_mw", "H_sa", "Y_sa")
 
@@ -60,14 +65,9 @@ def _truth(ds: xr.Dataset, path: str, names: list[str], truth_file: str | None) 
 
 def _pair_errors(names: list[str], err: np.ndarray) -> tuple[float, float]:
     """RMS (mm) of the pair-mean and half-difference errors of the droppers' twin pairs."""
-    pairs: dict[str, list[int]] = {}
-    for i, n in enumerate(names):
-        if _kind(n) == "L_d":
-            pairs.setdefault(n.rsplit(".", 1)[0], []).append(i)
-    both = [p for p in pairs.values() if len(p) == 2]
-    mean = np.array([0.5 * (err[i] + err[j]) for i, j in both])
-    half = np.array([0.5 * (err[i] - err[j]) for i, j in both])
-    return 1e3 * float(np.sqrt(np.mean(mean**2))), 1e3 * float(np.sqrt(np.mean(half**2)))
+    pairs = [(i, j) for i, j in twin_pairs(names) if _kind(names[i]) == "L_d"]
+    mean, diff = pair_mean_and_difference(err, pairs)
+    return 1e3 * float(np.sqrt(np.mean(mean**2))), 1e3 * float(np.sqrt(np.mean((diff / 2) ** 2)))
 
 
 def report(path: str, ds: xr.Dataset, truth_file: str | None = None) -> list[str]:

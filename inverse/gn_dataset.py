@@ -15,6 +15,7 @@ import numpy as np
 import xarray as xr
 
 from inverse.gauss_newton import GNProblem, GNResult
+from inverse.gn_parameters import pair_mean_and_difference
 
 __all__ = ["gn_dataset"]
 
@@ -119,15 +120,17 @@ def gn_dataset(
         i, j = pairs[:, 0], pairs[:, 1]
         var_mean = 0.25 * (c[i, i] + c[j, j] + 2 * c[i, j])
         var_diff = c[i, i] + c[j, j] - 2 * c[i, j]
-        th = result.theta
-        data["pair_mean"] = ("pair", 0.5 * (th[i] + th[j]), m)
+        mean, diff = pair_mean_and_difference(result.theta, pairs)
+        data["pair_mean"] = ("pair", mean, m)
         data["pair_mean_std"] = ("pair", np.sqrt(var_mean), m)
-        data["pair_difference"] = ("pair", th[i] - th[j], m)
+        data["pair_difference"] = ("pair", diff, m)
         data["pair_difference_std"] = ("pair", np.sqrt(var_diff), m)
         if truth is not None:
-            t = np.asarray(truth, dtype=float)
-            data["pair_mean_error"] = ("pair", 0.5 * (th[i] + th[j] - t[i] - t[j]), m)
-            data["pair_difference_error"] = ("pair", th[i] - th[j] - (t[i] - t[j]), m)
+            mean_e, diff_e = pair_mean_and_difference(
+                result.theta - np.asarray(truth, float), pairs
+            )
+            data["pair_mean_error"] = ("pair", mean_e, m)
+            data["pair_difference_error"] = ("pair", diff_e, m)
     if truth is not None:
         t = np.asarray(truth, dtype=float)
         data["true_value"] = ("parameter", t, m)

@@ -15,7 +15,7 @@ import numpy as np
 
 from inverse.errors import UserError
 
-__all__ = ["GNParameters", "twin_pairs", "windows_of"]
+__all__ = ["GNParameters", "pair_mean_and_difference", "twin_pairs", "windows_of"]
 
 _TWIN = re.compile(r"^(?P<stem>.+)\.w(?P<wire>[12])$")
 
@@ -115,6 +115,14 @@ def twin_pairs(names) -> tuple[tuple[int, int], ...]:
         if m:
             by_stem.setdefault(m["stem"], {})[m["wire"]] = i
     return tuple((d["1"], d["2"]) for d in by_stem.values() if "1" in d and "2" in d)
+
+
+def pair_mean_and_difference(values, pairs) -> tuple[np.ndarray, np.ndarray]:
+    """The mean (w1 + w2) / 2 and the difference w1 - w2 of ``values`` over the twin ``pairs``
+    (index pairs, e.g. :func:`twin_pairs`); units of ``values``."""
+    v = np.asarray(values, dtype=float)
+    ij = np.asarray(pairs, dtype=int).reshape(-1, 2)
+    return 0.5 * (v[ij[:, 0]] + v[ij[:, 1]]), v[ij[:, 0]] - v[ij[:, 1]]
 
 
 def windows_of(spans, size: int | None, overlap: int = 0) -> list[tuple[int, ...]]:

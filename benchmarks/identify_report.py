@@ -199,6 +199,9 @@ def main() -> None:
     ap.add_argument("--stages", action="store_true", help="GN: errors after each stage")
     ap.add_argument("--reference", default=None, help="with --stages: the record, for the force")
     args = ap.parse_args()
+    for f in [*args.files, args.truth, args.reference]:
+        if f is not None and not Path(f).is_file():
+            raise SystemExit(f"{f}: no such file")
     for f in args.files:
         with xr.open_dataset(f) as ds:
             ds = ds.load()

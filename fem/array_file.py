@@ -27,6 +27,8 @@ import hashlib
 import json
 import os
 import tempfile
+import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,8 +37,10 @@ import numpy as np
 __all__ = [
     "ArrayDigest",
     "arrays_sha256",
+    "load_checked_npz",
     "open_checked_npy",
-    "save_npz_atomic",
+    "replace_atomically",
+    "save_checked_npz",
     "write_checked_npy",
 ]
 
@@ -91,10 +95,7 @@ def _write_stamp(path: Path, digest: ArrayDigest) -> None:
     """Record that this version of ``path`` was hashed completely (best effort, atomic)."""
     stamp = {**_version(path), "sha256": digest.sha256}
     try:
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "w") as f:
-            json.dump(stamp, f)
-        os.replace(tmp, _stamp_path(path))
+        replace_atomically(_stamp_path(path), lambda tmp: Path(tmp).write_text(json.dumps(stamp)))
     except OSError:  # a read-only cache still works, it is only verified in full each time
         pass
 
@@ -119,20 +120,19 @@ def write_checked_npy(
     a = np.asarray(array)
     if not a.flags.c_contiguous:
         a = np.ascontiguousarray(a)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
+    digests: list[ArrayDigest] = []
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
             np.lib.format.write_array_header_1_0(
                 f, {"descr": a.dtype.str, "fortran_order": False, "shape": a.shape}
             )
             f.write(memoryview(a.reshape(-1)).cast("B"))
-        digest = _digest_file(Path(tmp), a.shape, a.dtype.str, block_bytes)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    _write_stamp(path, digest)
-    return digest
+        digests.append(_digest_file(Path(tmp), a.shape, a.dtype.str, block_bytes))
+
+    replace_atomically(path, write)
+    _write_stamp(path, digests[0])
+    return digests[0]
 
 
 def _digest_file(path: Path, shape, dtype: str, block_bytes: int) -> ArrayDigest:
@@ -211,15 +211,62 @@ def arrays_sha256(arrays: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
-def save_npz_atomic(path: Path, meta: list[str], arrays: dict[str, np.ndarray]) -> Path:
-    """Write ``arrays`` and the string vector ``meta`` to the ``.npz`` file ``path`` atomically
-    (temporary file in the same folder, then rename). One process."""
+def replace_atomically(path: str | os.PathLike, write: Callable[[str], None]) -> Path:
+    """Run ``write(tmp)`` on a temporary file beside ``path``, then rename it to ``path``: a
+    reader sees the old file or the complete new one, never half of it. The temporary file is
+    removed if ``write`` fails. One process."""
+    path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, meta=np.array(meta), **arrays)
+        write(tmp)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def save_checked_npz(
+    path: str | os.PathLike,
+    fmt: str,
+    key: str,
+    arrays: dict[str, np.ndarray],
+    extra: tuple[str, ...] = (),
+) -> Path:
+    """Write ``arrays`` to the ``.npz`` file ``path`` atomically, with the strings ``fmt`` (file
+    format), ``key`` (what the arrays were computed from), ``extra`` and the arrays' sha256
+    (see :func:`load_checked_npz`). One process."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    meta = np.array([fmt, key, *extra, arrays_sha256(arrays)])
+
+    def write(tmp: str) -> None:
+        with open(tmp, "wb") as f:
+            np.savez(f, meta=meta, **arrays)
+
+    return replace_atomically(path, write)
+
+
+def load_checked_npz(
+    path: str | os.PathLike, what: str, fmt: str, key: str
+) -> tuple[list[str], dict[str, np.ndarray]]:
+    """The ``extra`` strings and the arrays of a file of :func:`save_checked_npz`.
+
+    ValueError naming the file if it is absent or unreadable (``what``: e.g. ``"design"``), of
+    another format, of another key (stale), or its arrays do not match their sha256
+    (truncated, corrupt).
+    """
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = [str(v) for v in z["meta"]]
+            arrays = {k: z[k] for k in z.files if k != "meta"}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: not a readable {what} file ({exc})") from exc
+    if len(meta) < 3 or meta[0] != fmt:
+        raise ValueError(f"{path}: format {meta[:1]}, expected {fmt!r}")
+    if meta[1] != key:
+        raise ValueError(f"{path}: stale (key {meta[1][:16]}..., expected {key[:16]}...)")
+    if meta[-1] != arrays_sha256(arrays):
+        raise ValueError(f"{path}: checksum mismatch (corrupt)")
+    return meta[2:-1], arrays

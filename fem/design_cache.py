@@ -21,12 +21,11 @@ from __future__ import annotations
 
 import hashlib
 import os
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from fem.array_file import arrays_sha256, save_npz_atomic
+from fem.array_file import load_checked_npz, save_checked_npz
 
 __all__ = ["DESIGN_FORMAT", "design_path", "read_design", "save_design"]
 
@@ -58,8 +57,7 @@ def save_design(path: str | os.PathLike, model, design) -> Path:
         "history": np.asarray(rep.history, dtype=np.float64),
         "report": np.array([rep.iterations, rep.residual_norm, rep.factorisations], np.float64),
     }
-    meta = [DESIGN_FORMAT, design_key(model), design.provenance, arrays_sha256(arrays)]
-    return save_npz_atomic(path, meta, arrays)
+    return save_checked_npz(path, DESIGN_FORMAT, design_key(model), arrays, (design.provenance,))
 
 
 def read_design(path: str | os.PathLike, model) -> dict:
@@ -73,18 +71,9 @@ def read_design(path: str | os.PathLike, model) -> dict:
     """
     from fem.newton import NewtonReport
 
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = [str(v) for v in z["meta"]]
-            arrays = {k: z[k] for k in z.files if k != "meta"}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path}: not a readable design file ({exc})") from exc
-    if len(meta) != 4 or meta[0] != DESIGN_FORMAT:
-        raise ValueError(f"{path}: format {meta[:1]}, expected {DESIGN_FORMAT!r}")
-    if meta[1] != design_key(model):
-        raise ValueError(f"{path}: stale (key {meta[1][:16]}..., another model)")
-    if meta[3] != arrays_sha256(arrays) or any(k not in arrays for k in (*_FIELDS, "report")):
-        raise ValueError(f"{path}: checksum mismatch (corrupt)")
+    extra, arrays = load_checked_npz(path, "design", DESIGN_FORMAT, design_key(model))
+    if len(extra) != 1 or any(k not in arrays for k in (*_FIELDS, "report")):
+        raise ValueError(f"{path}: fields missing (corrupt)")
     if arrays["u"].shape != (model.n_dof,) or arrays["dropper_length"].shape != (
         model.mesh.n_droppers,
     ):
@@ -95,5 +84,5 @@ def read_design(path: str | os.PathLike, model) -> dict:
         "hinge_offset": arrays["hinge_offset"],
         "u": arrays["u"],
         "report": NewtonReport(int(n_it), float(rnorm), tuple(arrays["history"]), int(n_fact)),
-        "provenance": meta[2],
+        "provenance": extra[0],
     }

@@ -26,12 +26,13 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import warnings
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 
 import numpy as np
+
+from fem.array_file import ArrayDigest, open_checked_npy, replace_atomically, write_checked_npy
 
 __all__ = [
     "ModalBasis",
@@ -190,7 +191,6 @@ def cached_rows32(basis: ModalBasis, rows: np.ndarray) -> np.ndarray | None:
     The time loop reads these rows every step (``float32_rows``); as a shared file the ranks of
     a node hold one copy, and a warm start neither gathers nor converts them (4 s on ca220).
     """
-    from fem.array_file import ArrayDigest, open_checked_npy, write_checked_npy
 
     if derived_path(basis, "") is None:
         return None
@@ -208,10 +208,7 @@ def cached_rows32(basis: ModalBasis, rows: np.ndarray) -> np.ndarray | None:
     a = np.ascontiguousarray(np.asarray(basis.shapes)[rows], dtype=np.float32)
     try:
         digest = write_checked_npy(path, a)
-        fd, tmp = tempfile.mkstemp(prefix=meta.name + ".", suffix=".tmp", dir=meta.parent)
-        with os.fdopen(fd, "w") as f:
-            f.write(digest.to_json())
-        os.replace(tmp, meta)
+        replace_atomically(meta, lambda tmp: Path(tmp).write_text(digest.to_json()))
     except OSError:  # a read-only cache: a private copy
         return a
     return open_checked_npy(path, digest, verify="header")
@@ -221,8 +218,6 @@ def save_cached_basis(basis: ModalBasis, cache_dir: str | os.PathLike) -> Path:
     """Write ``basis`` to the cache (format 2): shapes ``.npy`` first, then the metadata file
     that makes it valid, each atomically. One process. Returns the metadata path."""
     import xarray as xr
-
-    from fem.array_file import write_checked_npy
 
     meta = cache_path(cache_dir, basis.fingerprint)
     digest = write_checked_npy(shapes_path(meta), np.asarray(basis.shapes, dtype=np.float64))
@@ -240,15 +235,9 @@ def save_cached_basis(basis: ModalBasis, cache_dir: str | os.PathLike) -> Path:
             "shapes_units": "m kg-1/2 (translations), kg-1/2 (slopes); Phi^T M Phi = I",
         },
     )
-    fd, tmp = tempfile.mkstemp(prefix=meta.name + ".", suffix=".tmp", dir=meta.parent)
-    os.close(fd)
-    try:
-        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-        os.replace(tmp, meta)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return meta
+    return replace_atomically(
+        meta, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+    )
 
 
 def load_cached_basis(
@@ -260,8 +249,6 @@ def load_cached_basis(
     :func:`fem.array_file.open_checked_npy`).
     """
     import xarray as xr
-
-    from fem.array_file import ArrayDigest, open_checked_npy
 
     meta = cache_path(cache_dir, fingerprint)
     try:
@@ -311,15 +298,9 @@ def save_basis(basis: ModalBasis, path: str | os.PathLike) -> Path:
             "checksum_sha256": _checksum(basis.frequency_hz, basis.dof, basis.shapes),
         },
     )
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return replace_atomically(
+        path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4")
+    )
 
 
 def load_basis(path: str | os.PathLike, fingerprint: str | None = None) -> ModalBasis:

@@ -21,7 +21,6 @@ truncated or corrupt file is detected (ValueError) and recomputed by the caller.
 from __future__ import annotations
 
 import os
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from fem.array_file import arrays_sha256, save_npz_atomic
+from fem.array_file import load_checked_npz, save_checked_npz
 from fem.errors import UserError
 
 __all__ = [
@@ -311,7 +310,7 @@ def save_residual_flexibility(
     arrays = {f"rf_{k}": getattr(rf, k) for k in _RF_FIELDS}
     arrays |= {f"rfd_{k}": getattr(rfd, k) for k in _RFD_FIELDS}
     arrays["scalars"] = np.array([rf.band, rf.n_modes, rfd.band], dtype=np.float64)
-    return save_npz_atomic(path, [RF_FORMAT, key, arrays_sha256(arrays)], arrays)
+    return save_checked_npz(path, RF_FORMAT, key, arrays)
 
 
 def load_residual_flexibility(
@@ -319,18 +318,7 @@ def load_residual_flexibility(
 ) -> tuple[ResidualFlexibility, DropperResidualFlexibility]:
     """Read a file of :func:`save_residual_flexibility`; ValueError if it is absent, of another
     format or key (stale), or its arrays do not match their sha256 (truncated, corrupt)."""
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = [str(v) for v in z["meta"]]
-            arrays = {k: z[k] for k in z.files if k != "meta"}
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        raise ValueError(f"{path}: not a readable residual flexibility file ({exc})") from exc
-    if meta[0] != RF_FORMAT:
-        raise ValueError(f"{path}: format {meta[0]!r}, expected {RF_FORMAT!r}")
-    if meta[1] != key:
-        raise ValueError(f"{path}: stale (key {meta[1][:16]}..., expected {key[:16]}...)")
-    if meta[2] != arrays_sha256(arrays):
-        raise ValueError(f"{path}: checksum mismatch (corrupt)")
+    _, arrays = load_checked_npz(path, "residual flexibility", RF_FORMAT, key)
     band, n_modes, dband = arrays["scalars"]
     rf = ResidualFlexibility(
         *(arrays[f"rf_{k}"] for k in _RF_FIELDS), band=float(band), n_modes=int(n_modes)

@@ -78,8 +78,9 @@ __all__ = [
 # path from the same config must not replay (and then contradict) an older run's journals
 # 2: swaps after a crawling descent, a step budget per descent (session 5); 3: a new descent
 # of a window starts at the damping of the last accepted step, not at lambda0 (session 6);
-# 4: the damping follows a trust radius with MINPACK's updates (session 7)
-GN_REVISION = 4
+# 4: the damping follows a trust radius with MINPACK's updates (session 7); 5: multistart
+# starts ranked by the Phi predicted after refitting the swapped candidate (session 8)
+GN_REVISION = 5
 
 
 def _parabola_shrink(slope: float, phi0: float, phi1: float) -> float:
@@ -512,10 +513,19 @@ class _Window:
         return hi
 
     # swap trial --------------------------------------------------------------------------
-    def swap_trial(self, s: _State) -> tuple[_State | None, int, list[_State]]:
+    def swap_trial(
+        self, s: _State, J: np.ndarray | None = None
+    ) -> tuple[_State | None, int, list[_State]]:
         """Best state among the twin-wire swaps (None if none lowers Phi by
-        ``swap_min_decrease``), trials made, and every candidate, lowest Phi first (the starts
-        of :meth:`multistart`).
+        ``swap_min_decrease``), trials made, and every candidate, the mirror image first, then
+        the most promising first (the starts of :meth:`multistart`).
+
+        Promising: with the Jacobian ``J`` at ``s``, the lowest Phi predicted after one
+        Levenberg-Marquardt step from the candidate, with the swapped pairs' columns of ``J``
+        exchanged (the wires are alike: a swapped state's Jacobian is nearly the incumbent's,
+        relabelled); without ``J``, the lowest Phi of the candidate itself. A swap that is right
+        only once its neighbours are refitted raises Phi unrefitted: on ca220-small seed 6
+        (positions 1-4 exchanged) the right block ranked 6th by Phi, 2nd by the prediction.
 
         Candidates: every run of up to ``swap_block_length`` consecutive free pairs (ordered
         by x) exchanged together, and all pairs exchanged (the mirror image). The force sees
@@ -552,12 +562,27 @@ class _Window:
         states = self.full_runs([swapped(b) for b in blocks], [s.nuisance] * len(blocks))
         n = len(states)
         # the starts of a multistart: the mirror image (all pairs exchanged; the force hardly
-        # tells it from the right labelling once both are refitted), then the lowest Phi
+        # tells it from the right labelling once both are refitted), then the most promising
         mirror = [t for b, t in zip(blocks, states, strict=True) if b == everything]
-        ranked = mirror + sorted(
-            (t for b, t in zip(blocks, states, strict=True) if b != everything),
-            key=lambda t: t.objective,
-        )
+        col = {int(f): c for c, f in enumerate(self.free)}
+
+        def promise(b, t: _State) -> float:
+            if J is None:
+                return t.objective
+            Jb = J.copy()
+            for k in b:
+                ci, cj = col[pairs[k][0]], col[pairs[k][1]]
+                Jb[:, [ci, cj]] = J[:, [cj, ci]]
+            return t.objective - self._steps(t, Jb)(self.cfg.lambda0)[1]
+
+        ranked = mirror + [
+            t
+            for _, _, t in sorted(
+                (promise(b, t), k, t)
+                for k, (b, t) in enumerate(zip(blocks, states, strict=True))
+                if b != everything
+            )
+        ]
         order = sorted(
             (k for k, t in enumerate(states) if t.objective < self.kept_below(s)),
             key=lambda k: states[k].objective,
@@ -776,7 +801,7 @@ class _Window:
             ):
                 break
             swap_rounds += 1
-            swapped, n, ranked = self.swap_trial(s)
+            swapped, n, ranked = self.swap_trial(s, J)
             stats["swap_trials"] += n
             if swapped is None and cfg.multistart_starts and self.misfit(s) > cfg.multistart_chi2:
                 swapped = self.multistart(s, ranked[: cfg.multistart_starts], stats, lam_ok)

@@ -72,6 +72,9 @@ FE_GN_DEFAULTS = {
     "restart_per": "span",
     "cutoffs": [2.0, 5.0, 10.0],
     "multistart_starts": 3,
+    # multistarts while chi2 per data point is above 2 (the library's 3 let seed 6 stop in the
+    # mirror image at 2.9: one correct fit's chi2/nu scatters +-0.15 at nu ~ 100)
+    "multistart_chi2": 2.0,
     "max_iterations": 15,
     "max_swap_rounds": 6,
     "polish_directions": 4,

@@ -92,3 +92,42 @@ def test_swap_candidates_are_runs_of_consecutive_pairs_and_the_mirror_image():
         np.testing.assert_array_equal(ranked[0].theta, mirror)  # the mirror is the first start
         rest = [t.objective for t in ranked[1:]]
         assert rest == sorted(rest)
+
+
+def test_multistart_starts_are_ranked_by_the_refit_the_relabelled_jacobian_predicts():
+    """With the incumbent's Jacobian, the candidates after the mirror image are ordered by the
+    Phi of a Gauss-Newton step from each, with the swapped pairs' columns exchanged: the least
+    squares minimum computed here independently (lambda0 tiny, no bound active)."""
+    from inverse.gauss_newton import _Window
+    from inverse.replay import ReplayingEvaluator
+
+    par = dropper_parameters(n_spans=1, positions=4)
+    x = model_grid(80.0)
+    toy = LinearToy(par, x, seed=2)
+    truth = np.array([0.01, -0.01, 0.004, 0.0, -0.02, 0.02, 0.003, 0.006])
+    force = toy.base + toy.G @ truth
+    obs = RecordObservation("ref", x, x, force, (5.0, 75.0), SPEED, DT, 2.0, estimate=())
+    prob = GNProblem(par, ObservationSet([obs]))
+    cfg = GNConfig(lambda0=1e-12)
+    win = _Window(prob, ReplayingEvaluator(SerialEvaluator(toy)), cfg, np.arange(8))
+    start = truth.reshape(4, 2)[:, ::-1].reshape(-1) * 0.5  # labels exchanged, halved
+    (s,) = win.full_runs([start], [np.zeros(0)])
+    J = win.jacobian(s)
+    _, _, by_phi = win.swap_trial(s)
+    _, _, by_refit = win.swap_trial(s, J)
+    np.testing.assert_array_equal(by_refit[0].theta, by_phi[0].theta)  # the mirror stays first
+
+    def refit(t):
+        swapped = [p for p in par.pairs if t.theta[p[0]] != s.theta[p[0]]]
+        Jb = J.copy()
+        for i, j in swapped:
+            Jb[:, [i, j]] = J[:, [j, i]]
+        A = np.vstack([Jb, np.diag(1.0 / par.prior_std)])
+        b = np.concatenate([t.residual_w, (t.theta - par.prior_mean) / par.prior_std])
+        dz = np.linalg.lstsq(A, -b, rcond=None)[0]
+        return float(np.sum((b + A @ dz) ** 2))
+
+    predicted = [refit(t) for t in by_refit[1:]]
+    assert np.all(np.diff(predicted) >= -1e-9 * max(predicted))
+    # the two orders differ here: the relabelled refit is not the candidate's own Phi
+    assert [t.theta.tolist() for t in by_refit] != [t.theta.tolist() for t in by_phi]

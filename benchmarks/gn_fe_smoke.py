@@ -77,8 +77,9 @@ def main() -> None:
 
     from fem.signal import lowpass
     from inverse.evaluator import SerialEvaluator
-    from inverse.gauss_newton import GNConfig, GNProblem, identify_gn
+    from inverse.gauss_newton import GNConfig, GNProblem
     from inverse.gn_parameters import GNParameters
+    from inverse.gn_run import identify_gn
     from inverse.record_observation import RecordObservation
     from inverse.residuals import ObservationSet
     from problem.identification import build_problem

@@ -25,23 +25,21 @@ all the data (the global error). Per iteration:
   the improving, non-overlapping swaps, if better) is kept if Phi drops, and the descent
   continues.
 
-:func:`identify_gn` runs the windows in order (each starting from the previous estimate), then
-one Jacobian over all parameters at the solution for the joint Laplace posterior.
+:func:`inverse.gn_run.identify_gn` runs the windows in order (each starting from the previous
+estimate), then one Jacobian over all parameters at the solution for the joint Laplace
+posterior.
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
 from inverse.errors import UserError
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
 from inverse.gn_continuation import continuation_cutoffs, low_passed_observations
-from inverse.gn_parameters import GNParameters, windows_of
-from inverse.gn_ties import TiedEvaluator, pair_tie
+from inverse.gn_parameters import GNParameters
 from inverse.posterior import (
     BlockFit,
     MeasuredCurvature,
@@ -56,7 +54,7 @@ from inverse.posterior import (
 )
 from inverse.replay import EvaluationCounts, ReplayingEvaluator
 from inverse.residuals import ObservationSet
-from inverse.store import Journal, run_key
+from inverse.store import Journal
 
 __all__ = [
     "GN_REVISION",
@@ -67,7 +65,6 @@ __all__ = [
     "WindowResult",
     "align_nuisances",
     "gn_result",
-    "identify_gn",
     "jacobian_at",
     "joint_posterior",
     "solve_window",
@@ -966,107 +963,6 @@ def jacobian_at(
     win = _Window(problem, ev, cfg, free)
     (s,) = win.full_runs([np.asarray(theta, dtype=float)], [q])
     return win.jacobian(s), s.residual_w
-
-
-def _pair_mean_window(
-    problem: GNProblem, ev: ReplayingEvaluator, spans, theta, q, cfg: GNConfig
-) -> WindowResult:
-    """The window of ``spans`` with every twin pair tied to its mean (stage ``"pairs"``)."""
-    tie = pair_tie(problem.parameters, problem.parameters.clip(theta))
-    tied = GNProblem(tie.reduced, problem.observations)
-    w = solve_window(tied, TiedEvaluator(ev, tie), spans, tie.project(theta), q, cfg)
-    w.theta = tie.expand(w.theta)
-    w.stage = "pairs"
-    return w
-
-
-def _window_journal(journal_dir, key: str, label: str) -> Journal | None:
-    if journal_dir is None:
-        return None
-    path = Path(journal_dir) / f"gn-{key[:16]}-{label}.jsonl"
-    return Journal(path, run_key(run=key, part=label))
-
-
-def identify_gn(
-    problem: GNProblem,
-    evaluator: Evaluator,
-    theta0: np.ndarray | None = None,
-    config: GNConfig | None = None,
-    journal_dir: str | os.PathLike | None = None,
-    key: str = "",
-) -> GNResult:
-    """Windows in order, then the joint Laplace posterior of all parameters at the solution.
-
-    With static and dynamic data, the static data are fitted alone first (``static_first``).
-
-    theta0 : (n_parameters,) m start (default: the prior mean). journal_dir : where the per-
-    window journals live (None = no resume); key : identifies the run (e.g. ``run_key(...)``
-    of case, records, layout and config), so that a rerun replays its journals.
-    """
-    cfg = config or GNConfig()
-    par = problem.parameters
-    obs = problem.observations
-    ev = ReplayingEvaluator(evaluator)
-    theta = par.prior_mean.copy() if theta0 is None else np.asarray(theta0, dtype=float)
-    q = obs.initial_nuisance()
-    windows: list[WindowResult] = []
-    spans_all = sorted(set(par.span.tolist()))
-    plan = windows_of(spans_all, cfg.window_size, cfg.window_overlap)
-    static = [o for o in obs.observations if not o.dynamic]
-    if cfg.static_first and static and obs.dynamic:
-        static_problem = GNProblem(par, ObservationSet(static))
-        for k, spans in enumerate(plan):
-            ev.use_journal(_window_journal(journal_dir, key, f"static-w{k}"))
-            w = solve_window(static_problem, ev, spans, theta, None, cfg)
-            w.stage = "static"
-            windows.append(w)
-            theta = w.theta
-    if cfg.align_first and obs.dynamic and obs.n_nuisance:
-        ev.use_journal(_window_journal(journal_dir, key, "align"))
-        q = align_nuisances(problem, ev, theta, q, cfg)
-    stages = [(f"lowpass-{c:g}Hz", c) for c in continuation_cutoffs(cfg.cutoffs, obs)]
-    if cfg.pair_means_first and par.pairs and obs.dynamic:
-        stages.append(("pairs", None))
-    for label, cutoff in stages:
-        staged = problem
-        if cutoff is not None:
-            staged = GNProblem(par, low_passed_observations(obs, cutoff))
-        for k, spans in enumerate(plan):
-            ev.use_journal(_window_journal(journal_dir, key, f"{label}-w{k}"))
-            if cfg.pair_means_first and par.pairs:
-                w = _pair_mean_window(staged, ev, spans, theta, q, cfg)
-            else:
-                w = solve_window(staged, ev, spans, theta, q, cfg)
-            w.stage = label if cfg.pair_means_first is False or cutoff is None else f"{label}-pairs"
-            windows.append(w)
-            theta, q = w.theta, w.nuisance
-    final_windows = []
-    for k, spans in enumerate(plan):
-        ev.use_journal(_window_journal(journal_dir, key, f"w{k}"))
-        w = solve_window(problem, ev, spans, theta, q, cfg, posterior=len(plan) == 1)
-        final_windows.append(w)
-        theta, q = w.theta, w.nuisance
-    windows += final_windows
-    last = windows[-1]
-    if len(final_windows) == 1:
-        J, residual_w, difference, objective = (
-            last.jacobian_w,
-            last.residual_w,
-            last.difference,
-            last.objective,
-        )
-        cov_free, curvature = last.covariance, last.curvature
-    else:  # one Jacobian over all parameters at the solution
-        ev.use_journal(_window_journal(journal_dir, key, "final"))
-        j = joint_posterior(problem, ev, theta, q, cfg)
-        J, residual_w, difference, cov_free, objective, curvature = (
-            j.jacobian_w, j.residual_w, j.difference, j.covariance, j.objective, j.curvature,
-        )  # fmt: skip
-    free = last.free if len(final_windows) == 1 else np.arange(len(par))
-    return gn_result(
-        problem, cfg, theta, q, windows, (J, residual_w, difference, cov_free, objective, free),
-        ev.counts, last.stop_reason, curvature,
-    )  # fmt: skip
 
 
 def gn_result(

@@ -4,7 +4,7 @@ surveys) in one weighted least-squares objective with a Gaussian prior, and its 
 :func:`build_gn` turns an :class:`~problem.spec.IdentificationSpec` (algorithm ``GN``) into the
 :class:`inverse.gauss_newton.GNProblem`, the forward factory (which also returns the survey
 values of the static state) and the truth when the records are synthetic; :func:`run_gn` runs
-:func:`inverse.gauss_newton.identify_gn` and writes ``identify.nc`` (estimate, posterior std
+:func:`inverse.gn_run.identify_gn` and writes ``identify.nc`` (estimate, posterior std
 and covariance, identifiability, weakest directions, chi2/nu per block, at-bound flags).
 """
 
@@ -19,9 +19,10 @@ import numpy as np
 from fem.signal import lowpass
 from fem.time_grid import time_grid
 from inverse.errors import UserError
-from inverse.gauss_newton import GN_REVISION, GNConfig, GNProblem, identify_gn
+from inverse.gauss_newton import GN_REVISION, GNConfig, GNProblem
 from inverse.gn_dataset import gn_dataset
 from inverse.gn_parameters import GNParameters
+from inverse.gn_run import identify_gn
 from inverse.io import write_dataset_atomic
 from inverse.mpi_evaluator import ForwardFactory
 from inverse.record_observation import RecordObservation

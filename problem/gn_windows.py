@@ -1,98 +1,39 @@
-"""Gauss-Newton window by window: the steps of :func:`inverse.gauss_newton.identify_gn` as
-separate calls, so that a Prefect task can run each (``flows.identify``).
+"""Gauss-Newton step by step: the plan of :func:`inverse.gn_run.identify_gn` as separate
+calls, so that a Prefect task can run each (``flows.identify_gn``).
 
-:func:`gn_steps` lists the steps of a run (``static-w0``, ... when surveys are fitted first,
-``w0``, ``w1``, ..., and ``final``, the joint posterior over all parameters after several
-windows); :class:`GNWindowRun` runs them in order from the public calls
-:func:`~inverse.gauss_newton.solve_window` and :func:`~inverse.gauss_newton.joint_posterior`, with
-the journals of :func:`problem.gn.run_gn` (same files, same keys: a windowed run replays a
-direct one and vice versa), and writes the same ``identify.nc``. A step that fails leaves the
-run's state at the step's start; running the step again replays its journal. No Prefect here.
+:func:`~inverse.gn_run.gn_steps` lists the steps of a run (``static-w0``, ... when surveys are
+fitted first, ``lowpass-2Hz-w0``, ..., ``w0``, ``w1``, ..., and ``final``, the joint posterior
+over all parameters after several windows); :class:`GNWindowRun` runs them in order with
+:func:`~inverse.gn_run.solve_step` as ``identify_gn`` does, on the journals of
+:func:`problem.gn.run_gn` (same files, same keys: a windowed run replays a direct one and vice
+versa), and writes the same ``identify.nc``, with a record of each step. A step that fails
+leaves the run's state at the step's start; running the step again replays its journal. No
+Prefect here.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from inverse.errors import UserError
 from inverse.gauss_newton import (
-    GNConfig,
     GNProblem,
     GNResult,
     WindowResult,
     align_nuisances,
     gn_result,
     joint_posterior,
-    solve_window,
 )
-from inverse.gn_continuation import continuation_cutoffs, low_passed_observations
-from inverse.gn_parameters import windows_of
+from inverse.gn_run import GNStep, gn_steps, solve_step, step_journal, step_problem
 from inverse.posterior import block_fit
 from inverse.replay import EvaluationCounts, ReplayingEvaluator
 from inverse.residuals import ObservationSet
 from problem.gn import GNSetup, gn_journal, gn_run_config, write_gn_result
 
 __all__ = ["GNStep", "GNWindowRun", "gn_steps"]
-
-
-@dataclass(frozen=True)
-class GNStep:
-    """One step of a windowed GN run.
-
-    label : journal part (``static-w0``, ``lowpass-2Hz-w0``, ``w0``, ``final``), as in
-        ``identify_gn``.
-    stage : ``"static"`` (static data only), ``"lowpass"`` (all data, the force records
-        low-passed at ``cutoff_hz``: frequency continuation), ``"all"`` (all data) or
-        ``"joint"`` (the joint posterior after several windows: one Jacobian over all
-        parameters, no iteration).
-    spans : spans whose parameters the step frees. cutoff_hz : Hz, of a ``"lowpass"`` step.
-    """
-
-    label: str
-    stage: str
-    spans: tuple[int, ...]
-    cutoff_hz: float | None = None
-
-    @property
-    def task_name(self) -> str:
-        """``window-03``, ``window-03-04`` (first and last span), ``static-window-03``,
-        ``align-records``, ``joint-posterior``."""
-        if self.stage == "joint":
-            return "joint-posterior"
-        if self.stage == "align":
-            return "align-records"
-        a, b = self.spans[0], self.spans[-1]
-        name = f"window-{a:02d}" if a == b else f"window-{a:02d}-{b:02d}"
-        if self.stage == "lowpass":
-            return f"lowpass-{self.cutoff_hz:g}Hz-{name}"
-        return f"static-{name}" if self.stage == "static" else name
-
-
-def gn_steps(problem: GNProblem, cfg: GNConfig) -> list[GNStep]:
-    """The steps of ``identify_gn`` for ``problem`` and ``cfg``, in order."""
-    par, obs = problem.parameters, problem.observations
-    plan = windows_of(sorted(set(par.span.tolist())), cfg.window_size, cfg.window_overlap)
-    steps = []
-    has_static = any(not o.dynamic for o in obs.observations)
-    if cfg.static_first and has_static and obs.dynamic:
-        steps += [GNStep(f"static-w{k}", "static", w) for k, w in enumerate(plan)]
-    if cfg.pair_means_first and par.pairs and obs.dynamic:
-        raise UserError(
-            "config: gn.pair_means_first: not available in the windowed (flow) run; "
-            "use catenary identify without --flow, or set it to false"
-        )
-    if cfg.align_first and obs.dynamic and obs.n_nuisance:
-        steps.append(GNStep("align", "align", tuple(sorted({s for w in plan for s in w}))))
-    for c in continuation_cutoffs(cfg.cutoffs, obs):
-        steps += [GNStep(f"lowpass-{c:g}Hz-w{k}", "lowpass", w, c) for k, w in enumerate(plan)]
-    steps += [GNStep(f"w{k}", "all", w) for k, w in enumerate(plan)]
-    if len(plan) > 1:
-        steps.append(GNStep("final", "joint", tuple(sorted({s for w in plan for s in w}))))
-    return steps
 
 
 def _key(theta) -> bytes:
@@ -158,26 +99,19 @@ class GNWindowRun:
         self.final_windows: list[WindowResult] = []
         self.joint = None  # the JointPosterior of the last step, when there are several windows
         self.steps = gn_steps(gn.problem, self.cfg)
-
-    def _problem_of(self, step: GNStep) -> GNProblem:
-        if step.stage == "lowpass":
-            obs = low_passed_observations(self.gn.problem.observations, step.cutoff_hz)
-            return GNProblem(self.gn.problem.parameters, obs)
-        if step.stage != "static":
-            return self.gn.problem
-        static = [o for o in self.gn.problem.observations.observations if not o.dynamic]
-        return GNProblem(self.gn.problem.parameters, ObservationSet(static))
+        if any(step.tied for step in self.steps):
+            raise UserError(
+                "config: gn.pair_means_first: not available in the windowed (flow) run; "
+                "use catenary identify without --flow, or set it to false"
+            )
 
     def run_step(self, step: GNStep) -> dict:
         """Run ``step`` (its journal replayed); returns its record (JSON-able; chi2/nu and
         residual RMS per block before and after, counts, wall time in s, parameters changed)."""
-        from inverse.store import Journal, run_key
-
         t0 = time.perf_counter()
-        path = self.journal_dir / f"gn-{self.key[:16]}-{step.label}.jsonl"
-        self.ev.use_journal(Journal(path, run_key(run=self.key, part=step.label)))
+        self.ev.use_journal(step_journal(self.journal_dir, self.key, step.label))
         before_counts = self.ev.counts.to_dict()
-        problem = self._problem_of(step)
+        problem = step_problem(self.gn.problem, step)
         obs = problem.observations
         par = problem.parameters
         if step.stage == "joint":
@@ -198,10 +132,8 @@ class GNWindowRun:
             q_start = None if step.stage == "static" else self.nuisance
             theta_start = par.clip(self.theta)
             last = step.stage == "all" and not any(t.stage == "joint" for t in self.steps)
-            w = solve_window(
-                problem, self.ev, step.spans, self.theta, q_start, self.cfg, posterior=last
-            )
-            w.stage = f"lowpass-{step.cutoff_hz:g}Hz" if step.stage == "lowpass" else step.stage
+            w = solve_step(self.gn.problem, self.ev, step, self.theta, self.nuisance, self.cfg,
+                           last)  # fmt: skip
             q_before = obs.initial_nuisance() if q_start is None else q_start
             r0 = self.ev.first_complete
             d0 = obs.predict(r0, q_before) - obs.observed

@@ -6,7 +6,8 @@ import numpy as np
 
 from inverse.data_worth import greedy_data_worth, posterior_with
 from inverse.evaluator import SerialEvaluator
-from inverse.gauss_newton import GNProblem, identify_gn, jacobian_at
+from inverse.gauss_newton import GNProblem, jacobian_at
+from inverse.gn_run import identify_gn
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.survey import Survey, SurveyObservation

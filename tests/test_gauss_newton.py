@@ -9,7 +9,8 @@ import pytest
 from inverse.errors import UserError
 from inverse.evaluator import ForwardResult, SerialEvaluator
 from inverse.force_residual import filter_noise
-from inverse.gauss_newton import GNConfig, GNProblem, _parabola_shrink, identify_gn, jacobian_at
+from inverse.gauss_newton import GNConfig, GNProblem, _parabola_shrink, jacobian_at
+from inverse.gn_run import identify_gn
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.survey import Survey, SurveyObservation

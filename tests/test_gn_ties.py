@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from inverse.evaluator import EvalRequest, SerialEvaluator
-from inverse.gauss_newton import GNConfig, GNProblem, identify_gn
+from inverse.gauss_newton import GNConfig, GNProblem
+from inverse.gn_run import identify_gn
 from inverse.gn_ties import TiedEvaluator, pair_tie
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet

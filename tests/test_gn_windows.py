@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from inverse.evaluator import SerialEvaluator
-from inverse.gauss_newton import GNConfig, GNProblem, identify_gn
+from inverse.gauss_newton import GNConfig, GNProblem
+from inverse.gn_run import identify_gn
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.survey import Survey, SurveyObservation
@@ -54,6 +55,15 @@ def _gn(problem):
     return SimpleNamespace(problem=problem, key="toy-key")
 
 
+def test_the_windowed_run_refuses_pair_means_first(tmp_path):
+    from inverse.errors import UserError
+
+    prob, (par, x, _) = _problem()
+    cfg = {"gn": {**CFG["gn"], "pair_means_first": True}}
+    with pytest.raises(UserError, match="gn.pair_means_first: not available"):
+        GNWindowRun(_gn(prob), SerialEvaluator(CausalToy(par, x)), cfg, tmp_path / "a.nc")
+
+
 def test_steps_follow_identify_gn_and_are_named_by_span():
     prob, _ = _problem()
     steps = gn_steps(prob, GNConfig(window_size=1))
@@ -70,6 +80,10 @@ def test_steps_follow_identify_gn_and_are_named_by_span():
     assert steps[2].task_name == "lowpass-5Hz-window-01"
     prob1, _ = _problem(survey=False)
     assert [s.label for s in gn_steps(prob1, GNConfig(window_size=1))] == ["w0", "w1", "final"]
+    tied = gn_steps(prob, GNConfig(cutoffs=[5.0], pair_means_first=True))
+    assert [(s.label, s.tied) for s in tied] == [("static-w0", False), ("lowpass-5Hz-w0", True),
+                                                 ("pairs-w0", True), ("w0", False)]  # fmt: skip
+    assert [s.stage_name for s in tied] == ["static", "lowpass-5Hz-pairs", "pairs", "all"]
 
 
 def _run_all(run: GNWindowRun) -> list[dict]:

@@ -76,8 +76,9 @@ __all__ = [
 # 2: swaps after a crawling descent, a step budget per descent (session 5); 3: a new descent
 # of a window starts at the damping of the last accepted step, not at lambda0 (session 6);
 # 4: the damping follows a trust radius with MINPACK's updates (session 7); 5: multistart
-# starts ranked by the Phi predicted after refitting the swapped candidate (session 8)
-GN_REVISION = 5
+# starts ranked by the Phi predicted after refitting the swapped candidate (session 8); 6: a
+# descent whose damping has grown tries the Gauss-Newton step (lambda0) before it stops
+GN_REVISION = 6
 
 
 def _parabola_shrink(slope: float, phi0: float, phi1: float) -> float:
@@ -777,6 +778,12 @@ class _Window:
                     stalled = "max_iterations"
                     break
                 t, lam, stalled = self.trial(s, J, lam, stats)
+                if stalled and lam > cfg.lambda0:
+                    # the trust radius had shrunk (after steps the linear model mispredicted):
+                    # before stopping, one more trial from lambda0, the Gauss-Newton step. On
+                    # ca220-small seed 2 the descent stopped at Phi 2955 with lambda 3.75 after
+                    # gains of 0.1; a descent from lambda0 there reached Phi 115
+                    t, lam, stalled = self.trial(s, J, cfg.lambda0, stats)
                 if stalled:
                     break
                 lam_ok = lam
@@ -785,8 +792,8 @@ class _Window:
                 s = t
                 J = self.jacobian(s)  # also the posterior's, if this is the solution
                 stats["iterations"] += 1
-                if decrease < self.enough(s):
-                    stalled = "ftol"
+                if decrease < self.enough(s) and lam <= cfg.lambda0:
+                    stalled = "ftol"  # a small gain with a short step goes on to that trial
             reason = stalled
             # a descent that used its steps while chi2 per point is still far above 1 is
             # crawling in a wrong basin (twin wires exchanged): that is what the swaps are for

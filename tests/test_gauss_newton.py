@@ -547,6 +547,32 @@ def test_damping_follows_the_trust_radius_updates():
     assert res.fit.chi2[0] < 1.0
 
 
+def test_a_descent_with_grown_damping_tries_the_gauss_newton_step_before_it_stops(monkeypatch):
+    """A trial that stalls at a damping above lambda0 is followed by one at lambda0 (from the
+    same state); only when that one stalls too does the descent end."""
+    from inverse.gauss_newton import _Window
+
+    par, toy, truth, obs = _noise_free_causal(0.3, 11, 0.02)
+    cfg = GNConfig(swap_trials=False, polish_directions=0, lambda0=1e-3)
+    real_trial = _Window.trial
+    seen = []
+
+    def trial(self, s, J, lam, stats):
+        seen.append(lam)
+        if len(seen) == 1:  # an accepted step after which the damping has grown
+            t, _, stalled = real_trial(self, s, J, lam, stats)
+            return t, 100 * cfg.lambda0, stalled
+        if lam > cfg.lambda0:
+            return s, lam, "ftol"  # predicted too little at this damping
+        return real_trial(self, s, J, lam, stats)
+
+    monkeypatch.setattr(_Window, "trial", trial)
+    res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=cfg)
+    assert seen[:3] == [cfg.lambda0, 100 * cfg.lambda0, cfg.lambda0]
+    assert res.windows[0].accepted_steps >= 2  # the step from lambda0 was taken
+    assert res.fit.chi2[0] < 1.0
+
+
 def test_a_swap_is_kept_only_if_it_lowers_phi_by_swap_min_decrease():
     x, prob, truth = _exchanged_pair()
     runs = {

@@ -523,7 +523,8 @@ class _Window:
         exchanged (the wires are alike: a swapped state's Jacobian is nearly the incumbent's,
         relabelled); without ``J``, the lowest Phi of the candidate itself. A swap that is right
         only once its neighbours are refitted raises Phi unrefitted: on ca220-small seed 6
-        (positions 1-4 exchanged) the right block ranked 6th by Phi, 2nd by the prediction.
+        (positions 1-4 exchanged) the right block was start 6 by Phi, start 3 by the
+        prediction (``benchmarks/gn_swap_rank.py``).
 
         Candidates: every run of up to ``swap_block_length`` consecutive free pairs (ordered
         by x) exchanged together, and all pairs exchanged (the mirror image). The force sees
@@ -780,9 +781,9 @@ class _Window:
                 t, lam, stalled = self.trial(s, J, lam, stats)
                 if stalled and lam > cfg.lambda0:
                     # the trust radius had shrunk (after steps the linear model mispredicted):
-                    # before stopping, one more trial from lambda0, the Gauss-Newton step. On
-                    # ca220-small seed 2 the descent stopped at Phi 2955 with lambda 3.75 after
-                    # gains of 0.1; a descent from lambda0 there reached Phi 115
+                    # before stopping, one more trial from lambda0, the Gauss-Newton step
+                    # (ca220-small seed 2 had stopped at Phi 2955 with lambda 3.75 after gains
+                    # of 0.1; a fresh window solve from that point reached Phi 115)
                     t, lam, stalled = self.trial(s, J, cfg.lambda0, stats)
                 if stalled:
                     break

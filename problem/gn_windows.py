@@ -153,7 +153,7 @@ class GNWindowRun:
             self.windows.append(w)
             if step.stage == "all":
                 self.final_windows.append(w)
-            if step.stage in ("all", "lowpass"):
+            if step.stage != "static":  # as in identify_gn
                 self.nuisance = w.nuisance
             self.theta = w.theta
         now = self.ev.counts.to_dict()

@@ -129,12 +129,12 @@ class GNWindowRun:
                 "stop_reason": "records aligned",
             }  # fmt: skip
         else:
-            q_start = None if step.stage == "static" else self.nuisance
             theta_start = par.clip(self.theta)
             last = step.stage == "all" and not any(t.stage == "joint" for t in self.steps)
             w = solve_step(self.gn.problem, self.ev, step, self.theta, self.nuisance, self.cfg,
                            last)  # fmt: skip
-            q_before = obs.initial_nuisance() if q_start is None else q_start
+            # the nuisances the step started from (a static step: their initial values)
+            q_before = obs.initial_nuisance() if step.stage == "static" else self.nuisance
             r0 = self.ev.first_complete
             d0 = obs.predict(r0, q_before) - obs.observed
             fit = block_fit(w.jacobian_w, w.residual_w, w.difference, w.fit_covariance,

@@ -78,7 +78,7 @@ FE_GN_DEFAULTS = {
     "multistart_chi2": 2.0,
     # multistart descents of 8 steps (the library's 4 left seed 2 in a local minimum at chi2/nu
     # 42 and 1.83 mm; with 8 it reaches 1.01 mm at chi2/nu 1.01, and seeds 1, 3, 4, 6 stay in
-    # their basins: docs/gauss-newton.md, "Session 8")
+    # their basins: docs/gauss-newton.md, "Session 9")
     "multistart_iterations": 8,
     "max_iterations": 15,
     "max_swap_rounds": 6,

@@ -125,6 +125,17 @@ def _checksum(freq: np.ndarray, dof: np.ndarray, shapes: np.ndarray) -> str:
     return h.hexdigest()
 
 
+def _check_header(path, attrs: dict, fmt: str, fingerprint: str | None, checksum: str) -> None:
+    """ValueError unless a basis file's attributes say ``fmt``, ``fingerprint`` (None: any)
+    and ``checksum`` (of what was read)."""
+    if attrs.get("format") != fmt:
+        raise ValueError(f"{path}: format {attrs.get('format')!r}, expected {fmt!r}")
+    if fingerprint is not None and attrs.get("fingerprint") != fingerprint:
+        raise ValueError(f"{path}: stale (fingerprint {attrs.get('fingerprint')!r})")
+    if attrs.get("checksum_sha256") != checksum:
+        raise ValueError(f"{path}: checksum mismatch (corrupt or truncated)")
+
+
 def _case_blob(model) -> str:
     if hasattr(model, "fingerprint") and callable(model.fingerprint):
         return model.fingerprint()
@@ -258,12 +269,7 @@ def load_cached_basis(
             dof = np.asarray(ds["dof"].values, dtype=np.int64)
     except Exception as exc:  # HDF5/netCDF raise various types on a damaged file
         raise ValueError(f"{meta}: not a readable basis cache file ({exc})") from exc
-    if attrs.get("format") != CACHE_FORMAT:
-        raise ValueError(f"{meta}: format {attrs.get('format')!r}, expected {CACHE_FORMAT!r}")
-    if attrs.get("fingerprint") != fingerprint:
-        raise ValueError(f"{meta}: stale (fingerprint {attrs.get('fingerprint')!r})")
-    if attrs.get("checksum_sha256") != _checksum(freq, dof, np.zeros(0)):
-        raise ValueError(f"{meta}: checksum mismatch (corrupt or truncated)")
+    _check_header(meta, attrs, CACHE_FORMAT, fingerprint, _checksum(freq, dof, np.zeros(0)))
     try:
         digest = ArrayDigest.from_json(attrs["shapes_digest"])
     except (KeyError, ValueError, TypeError) as exc:
@@ -316,13 +322,9 @@ def load_basis(path: str | os.PathLike, fingerprint: str | None = None) -> Modal
             shapes = np.ascontiguousarray(ds["shapes"].values, dtype=np.float64)
     except Exception as exc:  # HDF5/netCDF raise various types on a damaged file
         raise ValueError(f"{path}: not a readable modal basis file ({exc})") from exc
-    if attrs.get("format") != FORMAT:
-        raise ValueError(f"{path}: format {attrs.get('format')!r}, expected {FORMAT!r}")
-    if fingerprint is not None and attrs.get("fingerprint") != fingerprint:
-        raise ValueError(f"{path}: stale (fingerprint {attrs.get('fingerprint')!r})")
-    if attrs.get("checksum_sha256") != _checksum(freq, dof, shapes):
-        raise ValueError(f"{path}: checksum mismatch (corrupt or truncated)")
-    return ModalBasis(freq, dof, shapes, str(attrs["fingerprint"]), {"source": "cache"})
+    _check_header(path, attrs, FORMAT, fingerprint, _checksum(freq, dof, shapes))
+    info = {"source": "file", "path": str(path), "format": FORMAT, "mmap": False}
+    return ModalBasis(freq, dof, shapes, str(attrs["fingerprint"]), info)
 
 
 def _open_cache(cache_dir, fp: str, verify: str) -> tuple[ModalBasis | None, str]:

@@ -266,9 +266,16 @@ def cmd_noise(args, config) -> None:
         f = _figures(res, gn, np.zeros(len(gn.problem.parameters)))
         c = next(iter(f["chi2_per_nu"].values()))
         chis.append(c)
+        cv = res.curvature
+        hess = (
+            ""
+            if cv is None
+            else f"measured Hessian: lowest eigenvalue "
+            f"{cv.min_eigenvalue:.3g}, {cv.prior_directions} direction(s) at the prior, "
+        )
         print(f"seed {seed}: pure noise {args.force_std:g} N raw, force chi2/nu {c:.3f}, "
               f"RMS estimate {f['rms_error_mm']:.3f} mm, mean std {f['mean_std_mm']:.3f} mm, "
-              f"counts {f['counts']}, {wall:.0f} s", flush=True)  # fmt: skip
+              f"{hess}counts {f['counts']}, {wall:.0f} s", flush=True)  # fmt: skip
     print(f"pure noise: chi2/nu mean {np.mean(chis):.3f} ({min(chis):.3f}..{max(chis):.3f})")
 
 

@@ -685,11 +685,15 @@ class _Window:
         for d in np.flatnonzero(probed):
             gp, gm = (self.half_gradient(t) for t in states[2 * d : 2 * d + 2])
             hv[:, d] = (gp - gm) / (2.0 * steps[d])
-        cov, measured = hessian_covariance(J, self.scale, v[:, probed], hv[:, probed], inside)
+        cov, measured, lowest, floored = hessian_covariance(
+            J, self.scale, v[:, probed], hv[:, probed], inside
+        )
         full = lam.copy()
         full[probed] = measured
         method = "hessian" if whole else "directions"
-        return cov, MeasuredCurvature(v, lam, full, steps * np.sqrt(lam), cov_gn, method)
+        return cov, MeasuredCurvature(
+            v, lam, full, steps * np.sqrt(lam), cov_gn, method, lowest, floored
+        )
 
     def half_gradient(self, s: _State) -> np.ndarray:
         """Half the gradient of Phi at ``s`` in prior-scaled variables (one Jacobian batch)."""

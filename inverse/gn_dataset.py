@@ -109,6 +109,14 @@ def gn_dataset(
         data["curvature_step"] = (
             "curvature_direction", cv.step, {**one, "long_name": "probe step, posterior std"},
         )  # fmt: skip
+        data["curvature_min_eigenvalue"] = ((), cv.min_eigenvalue, {
+            **one, "long_name": "lowest eigenvalue of the measured Hessian block of Phi (1 = "
+                                "the prior's; negative: Phi not quadratic at the probe scale)",
+        })  # fmt: skip
+        data["curvature_prior_directions"] = ((), cv.prior_directions, {
+            **one, "long_name": "directions in which the posterior is the prior (measured "
+                                "curvature at most the prior's)",
+        })  # fmt: skip
     for key, v in result.counts.to_dict().items():
         data[f"n_{key}"] = ((), v, one)
     for j, q in enumerate(nuis):

@@ -77,6 +77,12 @@ class MeasuredCurvature:
     covariance_gauss_newton : (p, p) the Laplace covariance from ``J^T J`` alone.
     method : ``directions`` (the Hessian in the span of the weakest directions) or ``hessian``
         (in every direction).
+    min_eigenvalue : the lowest eigenvalue of the measured block ``sym(V^T H V)`` (scaled; 1 =
+        the prior's alone). Negative: no quadratic fits Phi at the probe scale (a non-smooth
+        forward, e.g. twin wires at one height, or not a minimum); the Laplace posterior does
+        not hold there.
+    prior_directions : how many eigen-directions of the assembled Hessian have at most the
+        prior's curvature, so that the posterior there is the prior.
     """
 
     directions: np.ndarray
@@ -85,6 +91,8 @@ class MeasuredCurvature:
     step: np.ndarray
     covariance_gauss_newton: np.ndarray
     method: str = "directions"
+    min_eigenvalue: float = float("nan")
+    prior_directions: int = 0
 
     @property
     def ratio(self) -> np.ndarray:
@@ -107,7 +115,8 @@ def hessian_covariance(
     it and across, with eigenvalues floored at 1 (the prior's: never wider than the prior). A
     variable outside ``among`` (at a bound) keeps its Gauss-Newton variance and is uncorrelated
     with the others: a posterior conditional on the bound (mixing J^T J's cross terms with a
-    measured block can make H indefinite). Returns (covariance, measured ``v^T H v``)."""
+    measured block can make H indefinite). Returns (covariance, measured ``v^T H v``, the lowest
+    eigenvalue of the measured block, the number of eigenvalues floored at the prior's)."""
     s = np.asarray(prior_std, dtype=float)
     js = np.asarray(jacobian_w, dtype=float) * s
     h = js.T @ js + np.eye(s.size)
@@ -125,7 +134,8 @@ def hessian_covariance(
     if not keep.all():
         gn = np.linalg.inv(h)
         cov[~keep, ~keep] = np.diag(gn)[~keep]
-    return s[:, None] * cov * s[None, :], np.diag(m).copy()
+    lowest = float(np.linalg.eigvalsh(m)[0]) if m.size else float("nan")
+    return s[:, None] * cov * s[None, :], np.diag(m).copy(), lowest, int(np.sum(w <= 1.0))
 
 
 def identifiability(covariance: np.ndarray, prior_std: np.ndarray) -> np.ndarray:

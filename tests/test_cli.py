@@ -58,3 +58,26 @@ def test_geometry_out_of_bounds_names_file_parameter_and_bounds(tmp_path):
     assert "Traceback" not in r.stderr
     assert "geo.toml" in r.stderr and "L_d.s03.p1.w1" in r.stderr and "0.025" in r.stderr
     assert not (tmp_path / "s.nc").exists()
+
+
+def test_gn_report_says_where_the_posterior_is_the_prior():
+    from dataclasses import replace
+    from types import SimpleNamespace as NS
+
+    from catenary.commands.identify import _gn_report
+    from inverse.posterior import MeasuredCurvature
+
+    class Layout(list):
+        parameters = property(lambda self: list(self))
+
+    z = np.zeros(2)
+    gn = NS(layout=Layout([NS(kind="L_d")] * 2), truth=None)
+    cv = MeasuredCurvature(np.eye(2), np.ones(2), np.ones(2), np.ones(2), np.eye(2), "hessian")
+    res = NS(std=z + 1e-3, identifiability=z + 0.9, theta=z, block_names=["force"],
+             fit=NS(rms=[0.3], chi2_per_nu=[1.0]), accepted_fraction=1.0,
+             counts=NS(to_dict=lambda: {}), curvature=cv)  # fmt: skip
+    assert "posterior is the prior" not in _gn_report(gn, res, "out.nc")
+    res.curvature = replace(cv, min_eigenvalue=-40.0, prior_directions=2)
+    text = _gn_report(gn, res, "out.nc")
+    assert "lowest eigenvalue -40" in text
+    assert "in 2 direction(s) the posterior is the prior" in text

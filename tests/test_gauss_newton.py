@@ -515,6 +515,7 @@ def test_measured_curvature_is_the_exact_hessian_of_a_nonlinear_toy():
     whole = GNConfig(**{**cfg.to_dict(), "hessian_max_variables": len(par)})
     res = identify_gn(prob, SerialEvaluator(toy), config=whole)
     assert res.curvature.method == "hessian"
+    assert res.curvature.min_eigenvalue > 1.0 and res.curvature.prior_directions == 0
     np.testing.assert_allclose(res.theta, th, rtol=0, atol=1e-9)
     want = np.linalg.inv(h_u) * np.outer(par.prior_std, par.prior_std)
     np.testing.assert_allclose(res.covariance, want, rtol=0.02, atol=0.02 * np.abs(want).max())

@@ -42,6 +42,9 @@ def test_gn_recovers_the_droppers_from_force_and_survey(tmp_path):
         assert ds.curvature_ratio.size == 16 + 3  # every parameter and nuisance direction
         assert np.all(np.isfinite(ds.curvature_ratio.values) & (ds.curvature_ratio.values > 0))
         assert ds.posterior_std_gauss_newton.attrs["units"] == "m"
+        # away from twin wires at one height Phi is quadratic at the probe scale
+        assert float(ds.curvature_min_eigenvalue) > 1.0
+        assert int(ds.curvature_prior_directions) == 0
     png = tmp_path / "gn.png"
     assert main(["plot", str(out), "--out", str(png)]) == 0
     assert png.stat().st_size > 20_000

@@ -228,6 +228,14 @@ def _gn_report(gn, res, out: str) -> str:
     lines.append(
         f"  accepted steps {res.accepted_fraction:.0%}; evaluations {res.counts.to_dict()}"
     )
+    cv = res.curvature
+    if cv is not None and (cv.min_eigenvalue < 0 or cv.prior_directions):
+        lines.append(
+            f"  posterior: the measured Hessian of Phi has lowest eigenvalue "
+            f"{cv.min_eigenvalue:.3g} (1 = the prior's); in {cv.prior_directions} direction(s) "
+            "the posterior is the prior. Phi is not quadratic at the +-1 sigma scale there "
+            "(e.g. twin wires at one height), so those intervals are wide, not Laplace's"
+        )
     return "\n".join(lines)
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 from catenary import __version__
 from fem.errors import UserError as ModelInputError
@@ -36,6 +37,13 @@ def _follows_option(rest: list[str], i: int) -> bool:
     return i > 0 and rest[i - 1].startswith("-")
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    if issubclass(category, UserWarning):
+        print(f"catenary: warning: {message}", file=sys.stderr)
+    else:
+        sys.stderr.write(warnings.formatwarning(message, category, filename, lineno, line))
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser(argv[0] if argv and argv[0] in COMMANDS else None)
@@ -45,7 +53,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unrecognized arguments: {' '.join(bad)}")
     args.petsc_options = list(rest)
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():  # a user-facing warning on one line, no source line
+            warnings.showwarning = _show_warning
+            return int(args.func(args) or 0)
     except USER_ERRORS as e:
         print(f"catenary: error: {e}", file=sys.stderr)
         return 2

@@ -11,6 +11,7 @@ and covariance, identifiability, weakest directions, chi2/nu per block, at-bound
 from __future__ import annotations
 
 import functools
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -228,6 +229,8 @@ def build_gn(
     seen = []
     for rec in spec.records:
         raw = read_record(rec.path, rec.speed_kmh)
+        if (why := setup.basis_mismatch(rec.path)) is not None:
+            warnings.warn(why, UserWarning, stacklevel=2)
         v = case_kmh if raw.speed is None else 3.6 * raw.speed
         if not 0.0 < v <= 500.0:
             raise UserError(f"{rec.path}: speed: {v:g} km/h outside the allowed (0, 500] km/h")

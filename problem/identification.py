@@ -8,6 +8,7 @@ ranks import this module.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -112,6 +113,8 @@ def build_problem(spec: IdentificationSpec | dict) -> Problem:
     )
     grid = sample_grid(setup)
     rec = records[0]
+    if (why := setup.basis_mismatch(rec.path)) is not None:
+        warnings.warn(why, UserWarning, stacklevel=2)
     ref = load_reference(
         rec.path, grid, sector, sim.speed_kmh, speed_kmh=rec.speed_kmh,
         x_at_t0=time_grid(c).x_start,

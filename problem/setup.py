@@ -54,6 +54,31 @@ class ForwardSetup:
         h.update(str(self.spec.n_modes).encode())
         return h.hexdigest()[:32]
 
+    def basis_mismatch(self, record_path: str) -> str | None:
+        """Why a synthetic record was simulated with another modal basis than this setup's
+        (its ``n_modes`` / ``basis_fingerprint`` attributes), or None (the same, or a measured
+        record without them). Then chi2/nu measures the modal truncation, not the geometry."""
+        if not str(record_path).endswith(".nc"):
+            return None
+        import xarray as xr
+
+        try:
+            with xr.open_dataset(record_path) as ds:
+                attrs = dict(ds.attrs)
+        except (OSError, ValueError):
+            return None
+        used = self.spec.n_modes or int(getattr(self.basis, "n_modes", 0))
+        theirs = str(attrs.get("basis_fingerprint", ""))
+        mine = str(getattr(self.basis, "fingerprint", ""))
+        n = int(attrs.get("n_modes", used))
+        if (not theirs or theirs == mine) and n == used:
+            return None
+        return (
+            f"{record_path}: simulated with {n} modes (basis {theirs[:12] or '?'}), this run uses "
+            f"{used} (basis {mine[:12]}): for a synthetic record give the --f-max / --n-modes "
+            "it was made with, else the misfit measures the modal truncation, not the geometry"
+        )
+
     def deviations(self, theta_full: np.ndarray) -> Deviations:
         """FE deviations of a vector of the full layout (m)."""
         return to_deviations(self.case, self.layout_full, theta_full)

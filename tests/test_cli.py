@@ -81,3 +81,32 @@ def test_gn_report_says_where_the_posterior_is_the_prior():
     text = _gn_report(gn, res, "out.nc")
     assert "lowest eigenvalue -40" in text
     assert "in 2 direction(s) the posterior is the prior" in text
+
+
+def test_a_record_of_another_modal_basis_is_named(tmp_path):
+    from types import SimpleNamespace as NS
+
+    from problem.setup import ForwardSetup
+
+    rec = tmp_path / "ref.nc"
+    xr.Dataset(attrs={"n_modes": 739, "basis_fingerprint": "3933875b61bd84dd"}).to_netcdf(rec)
+    same = NS(spec=NS(n_modes=None), basis=NS(n_modes=739, fingerprint="3933875b61bd84dd"))
+    assert ForwardSetup.basis_mismatch(same, str(rec)) is None
+    other = NS(spec=NS(n_modes=None), basis=NS(n_modes=1500, fingerprint="a0a0a0a0a0a0a0a0"))
+    why = ForwardSetup.basis_mismatch(other, str(rec))
+    assert "739 modes" in why and "uses 1500" in why and "--f-max" in why
+    measured = tmp_path / "measured.nc"
+    xr.Dataset(attrs={"speed_kmh": 192.0}).to_netcdf(measured)  # no basis attributes
+    assert ForwardSetup.basis_mismatch(other, str(measured)) is None
+
+
+def test_the_cli_prints_a_user_warning_on_one_line(capsys):
+    import warnings
+
+    from catenary.cli import _show_warning
+
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        warnings.warn("ref.nc: simulated with 739 modes", UserWarning, stacklevel=1)
+    err = capsys.readouterr().err
+    assert err == "catenary: warning: ref.nc: simulated with 739 modes\n"

@@ -114,6 +114,10 @@ def report(path: str, ds: xr.Dataset, truth_file: str | None = None) -> list[str
         lines.append("simulations: " + ", ".join(f"{k[2:]} {v}" for k, v in counts.items()))
     if "accepted_fraction" in ds:
         lines.append(f"steps accepted: {float(ds.accepted_fraction):.0%}")
+    if "curvature_prior_directions" in ds:  # GN: where the measured posterior is not Laplace's
+        lines.append(f"measured Hessian: lowest eigenvalue {float(ds.curvature_min_eigenvalue):.3g}"
+                     f" (1 = the prior's), {int(ds.curvature_prior_directions)} direction(s) at "
+                     "the prior")  # fmt: skip
     return lines
 
 

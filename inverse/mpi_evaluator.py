@@ -22,6 +22,7 @@ Typical use (every rank)::
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import secrets
 import time
@@ -41,8 +42,10 @@ __all__ = [
     "shutdown_workers",
 ]
 
-TAG_TASK = 7101  # rank 0 -> worker: ("init", factory) | ("batch", id, items) | ("stop",)
-TAG_REPLY = 7102  # worker -> rank 0: ("ready", rank, error) | ("result"/"error", id, j, rank, x)
+# rank 0 -> worker: ("init", id, factory) | ("batch", id, items) | ("stop",)
+TAG_TASK = 7101
+# worker -> rank 0: ("ready", id, rank, error) | ("result" or "error", id, j, rank, payload)
+TAG_REPLY = 7102
 
 
 def load_target(target: str):
@@ -146,14 +149,15 @@ def serve_forever(comm, idle_interval: float = 0.01) -> int:
         if kind == "stop":
             return n
         if kind == "init":
-            if msg[1] != factory or build_error is not None:
-                factory, forward, build_error = msg[1], None, None
+            _, init_id, wanted = msg
+            if wanted != factory or build_error is not None:
+                factory, forward, build_error = wanted, None, None
                 try:
                     forward = factory.build()
                 except Exception as e:  # noqa: BLE001 - reported to rank 0
                     build_error = f"building the forward ({factory.target}) failed:\n"
                     build_error += _error_text(e)
-            comm.send(("ready", rank, build_error), dest=0, tag=TAG_REPLY)
+            comm.send(("ready", init_id, rank, build_error), dest=0, tag=TAG_REPLY)
             continue
         if kind != "batch":
             raise RuntimeError(f"rank {rank}: unknown message {kind!r} from rank 0")
@@ -220,12 +224,23 @@ class MPIEvaluator:
         self.n_simulations = 0
         self.rank_simulations = [0] * self.size
         self._forward: ForwardFunction | None = None
+        # random 48-bit id: a 'ready' left over from an earlier pool (on this communicator, or
+        # on a freed one whose context MPI reuses) never counts for this one
+        init_id = secrets.randbits(48)
         for r in range(1, self.size):
-            comm.send(("init", self.factory), dest=r, tag=TAG_TASK)
-        if self.root_computes:
-            self._forward = self.factory.build()
+            comm.send(("init", init_id, self.factory), dest=r, tag=TAG_TASK)
+        try:
+            if self.root_computes:
+                self._forward = self.factory.build()
+        except BaseException:
+            # collect the workers' answers all the same, so that none is left in flight for a
+            # later pool to read; rank 0's own error is the one raised
+            if self.size > 1:
+                with contextlib.suppress(BatchError):
+                    self._wait_ready(init_id, init_timeout)
+            raise
         if self.size > 1:
-            self._wait_ready(init_timeout)
+            self._wait_ready(init_id, init_timeout)
 
     @property
     def n_workers(self) -> int:
@@ -234,7 +249,7 @@ class MPIEvaluator:
     def _ranks(self) -> list[int]:
         return list(range(self.size)) if self.root_computes else list(range(1, self.size))
 
-    def _wait_ready(self, timeout: float | None) -> None:
+    def _wait_ready(self, init_id: int, timeout: float | None) -> None:
         pending = set(range(1, self.size))
         errors = []
         deadline = None if timeout is None else time.monotonic() + timeout
@@ -246,13 +261,13 @@ class MPIEvaluator:
                     f"ranks {sorted(pending)} did not build their forward within {timeout} s",
                     [(-1, r, "no answer") for r in sorted(pending)],
                 )
-            if msg[0] != "ready":
-                self.unresponsive.discard(msg[3] if len(msg) == 5 else msg[1])
+            rank = msg[3] if msg[0] != "ready" else msg[2]
+            self.unresponsive.discard(rank)
+            if msg[0] != "ready" or msg[1] != init_id:
                 continue  # a late answer of an earlier pool
-            self.unresponsive.discard(msg[1])
-            pending.discard(msg[1])
-            if msg[2] is not None:
-                errors.append((-1, msg[1], msg[2]))
+            pending.discard(rank)
+            if msg[3] is not None:
+                errors.append((-1, rank, msg[3]))
         if errors:
             text = "\n".join(f"rank {r}: {m}" for _, r, m in errors)
             raise BatchError(f"forward factory failed on {len(errors)} rank(s):\n{text}", errors)
@@ -311,7 +326,7 @@ class MPIEvaluator:
                     )
                 break
             if msg[0] not in ("result", "error"):
-                self.unresponsive.discard(msg[1])
+                self.unresponsive.discard(msg[2])
                 continue  # a late 'ready' of an earlier pool
             kind, mid, j, rank, payload = msg
             self.unresponsive.discard(rank)

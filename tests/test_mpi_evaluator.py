@@ -170,6 +170,13 @@ def test_factory_errors_are_reported(pcomm):
     else:
         with mpi_evaluator(pcomm, bad) as ev:
             assert ev is None
+    # the failed pool left no worker answer in flight: the next pool on the same communicator
+    # starts clean (CI once read the failed build's late 'ready' in the next test's pool)
+    good = _problem()
+    with mpi_evaluator(pcomm, good.forward_factory, timeout=60) as ev:
+        if ev is not None:
+            reqs = _requests(good.layout, pcomm.Get_size(), seed=2)
+            assert len(ev.map(reqs)) == len(reqs)
     with pytest.raises(ValueError, match="module:function"):
         ForwardFactory("no_colon").build()
     if pcomm.Get_rank() != 0:

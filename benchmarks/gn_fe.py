@@ -236,9 +236,9 @@ def cmd_worth(args, config) -> None:
 
 
 def _truth_of(ref, gn):
-    from problem.identification import true_theta_of
+    from problem.record_header import read_record_header
 
-    return true_theta_of(str(ref), gn.layout)
+    return read_record_header(str(ref)).true_theta(gn.layout)
 
 
 def cmd_demo_data(args, config) -> None:

@@ -228,6 +228,7 @@ def load_reference(
     case_speed_kmh: float,
     speed_kmh: float | None = None,
     x_at_t0: float = 0.0,
+    record: RawRecord | None = None,
 ) -> Reference:
     """Read a reference record and resample it (linearly) onto the simulation grid.
 
@@ -240,8 +241,9 @@ def load_reference(
     speed_kmh : speed (km/h) given on the command line, used if the file states none; if both
         are given they must agree.
     x_at_t0 : position of the pantograph at time 0 of a time-based record (m).
+    record : the file's :func:`read_record` with ``speed_kmh``, when the caller has read it.
     """
-    rec = read_record(path, speed_kmh)
+    rec = read_record(path, speed_kmh) if record is None else record
     src = rec.source
     if speed_kmh is not None and rec.speed is not None:
         if abs(rec.speed * 3.6 - speed_kmh) > SPEED_TOLERANCE_KMH:

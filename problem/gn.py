@@ -32,8 +32,8 @@ from inverse.residuals import ObservationSet
 from inverse.store import run_key
 from inverse.survey import SurveyObservation, read_survey
 from problem.forward import SPEED_TOLERANCE_KMH, force_key, height_key, sample_grid, speed_grid
-from problem.identification import identification_layout, true_theta_of
-from problem.runs import geometry_fingerprint
+from problem.identification import identification_layout
+from problem.record_header import RecordHeader, read_record_header
 from problem.setup import shared_setup
 from problem.spec import IdentificationSpec
 
@@ -46,7 +46,6 @@ __all__ = [
     "check_spans_covered",
     "gn_journal",
     "gn_run_config",
-    "record_geometry",
     "record_noise_std",
     "run_gn",
     "write_gn_result",
@@ -106,60 +105,14 @@ class GNSetup:
     key: str
 
 
-def record_noise_std(path: str, given: float | None) -> float:
+def record_noise_std(header: RecordHeader, given: float | None) -> float:
     """Raw noise std (N): ``given``, else the record's ``noise_std_N`` if > 0, else 1 N."""
     if given is not None:
         if not given > 0:
             raise UserError(f"--force-std: must be > 0 N, got {given}")
         return float(given)
-    if str(path).endswith(".nc"):
-        import xarray as xr
-
-        try:
-            with xr.open_dataset(path) as ds:
-                v = float(ds.attrs.get("noise_std_N", 0.0))
-        except (OSError, ValueError):
-            v = 0.0
-        if v > 0:
-            return v
-    return DEFAULT_FORCE_STD_N
-
-
-def _contact_height(path: str, grid: np.ndarray):
-    """The record's ``contact_height`` trace on the grid (m) and its std, or (None, None)."""
-    if not str(path).endswith(".nc"):
-        return None, None
-    import xarray as xr
-
-    with xr.open_dataset(path) as ds:
-        if "contact_height" not in ds:
-            return None, None
-        da = ds["contact_height"]
-        if "std" not in da.attrs:
-            raise UserError(f"{path}: contact_height: needs a 'std' attribute (m)")
-        x = ds[da.dims[0]].values if da.dims[0] == "x" else ds["x"].values
-        return np.interp(grid, x, da.values), float(da.attrs["std"])
-
-
-def record_geometry(path: str) -> str | None:
-    """The geometry fingerprint of a record: its ``geometry_fingerprint`` attribute, else that of
-    its ``true_parameters`` (a synthetic record), else None (a measured record)."""
-    if not str(path).endswith(".nc"):
-        return None
-    import xarray as xr
-
-    try:
-        with xr.open_dataset(path) as ds:
-            if "geometry_fingerprint" in ds.attrs:
-                return str(ds.attrs["geometry_fingerprint"])
-            if "true_parameters" in ds and "parameter" in ds:
-                names = [str(n) for n in ds["parameter"].values]
-                return geometry_fingerprint(
-                    str(ds.attrs.get("case", "")), names, ds["true_parameters"].values
-                )
-    except (OSError, ValueError):
-        return None
-    return None
+    stated = header.noise_std
+    return DEFAULT_FORCE_STD_N if stated is None else stated
 
 
 def check_records_agree(records: list[tuple[str, float, str | None]]) -> None:
@@ -229,7 +182,8 @@ def build_gn(
     seen = []
     for rec in spec.records:
         raw = read_record(rec.path, rec.speed_kmh)
-        if (why := setup.basis_mismatch(rec.path)) is not None:
+        header = read_record_header(rec.path)
+        if (why := setup.basis_mismatch(header)) is not None:
             warnings.warn(why, UserWarning, stacklevel=2)
         v = case_kmh if raw.speed is None else 3.6 * raw.speed
         if not 0.0 < v <= 500.0:
@@ -237,14 +191,14 @@ def build_gn(
         v = next((u for u in speeds if abs(u - v) <= SPEED_TOLERANCE_KMH), v)
         if v not in speeds:
             speeds.append(v)
-        seen.append((rec.path, v, record_geometry(rec.path)))
+        seen.append((rec.path, v, header.geometry()))
         key = force_key(v, case_kmh)
         rec_grid = grid if key == "force" else speed_grid(setup, v)
         ref = load_reference(
             rec.path, rec_grid, sector, v, speed_kmh=rec.speed_kmh,
-            x_at_t0=time_grid(case).x_start,
+            x_at_t0=time_grid(case).x_start, record=raw,
         )  # fmt: skip
-        ch, ch_std = _contact_height(rec.path, rec_grid)
+        ch, ch_std = header.contact_height_on(rec_grid)
         obs = RecordObservation(
             Path(rec.path).name,
             rec_grid,
@@ -253,7 +207,7 @@ def build_gn(
             sector,
             ref.speed,
             sim.time_step,
-            record_noise_std(rec.path, rec.std if rec.std is not None else force_std),
+            record_noise_std(header, rec.std if rec.std is not None else force_std),
             filt,
             cutoff_hz=sim.filter_cutoff_hz,
             contact_height=ch,
@@ -265,7 +219,7 @@ def build_gn(
         check_spans_covered(rec.path, obs.blocks[0].x, spans, case.mast_x)
         observations.append(obs)
         if truth is None:
-            truth = true_theta_of(rec.path, layout)
+            truth = header.true_theta(layout)
     check_records_agree(seen)
     points = []
     x_range = (float(case.mast_x[0]), float(case.mast_x[-1]))

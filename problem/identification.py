@@ -22,6 +22,7 @@ from inverse.reference import Reference, load_reference
 from inverse.schedules import ALGORITHMS
 from problem.forward import sample_grid
 from problem.parameters import layout_for
+from problem.record_header import read_record_header
 from problem.setup import shared_setup
 from problem.spec import IdentificationSpec
 
@@ -30,7 +31,6 @@ __all__ = [
     "build_problem",
     "check_problem",
     "identification_layout",
-    "true_theta_of",
 ]
 
 
@@ -76,23 +76,6 @@ def identification_layout(
     return layout.subset(keep)
 
 
-def true_theta_of(path: str, layout: ParameterLayout) -> np.ndarray | None:
-    """True parameters stored in a synthetic reference (None for a measured record)."""
-    import xarray as xr
-
-    if not str(path).endswith(".nc"):
-        return None
-    try:
-        with xr.open_dataset(path) as ds:
-            if "true_parameters" not in ds:
-                return None
-            names = [str(n) for n in ds["parameter"].values]
-            values = dict(zip(names, ds["true_parameters"].values.astype(float), strict=True))
-    except (OSError, ValueError):
-        return None
-    return np.array([values.get(n, 0.0) for n in layout.names])
-
-
 def build_problem(spec: IdentificationSpec | dict) -> Problem:
     """The identification problem of ``spec`` (rank 0; builds the setup on COMM_SELF)."""
     spec = IdentificationSpec.from_dict(spec)
@@ -113,7 +96,8 @@ def build_problem(spec: IdentificationSpec | dict) -> Problem:
     )
     grid = sample_grid(setup)
     rec = records[0]
-    if (why := setup.basis_mismatch(rec.path)) is not None:
+    header = read_record_header(rec.path)
+    if (why := setup.basis_mismatch(header)) is not None:
         warnings.warn(why, UserWarning, stacklevel=2)
     ref = load_reference(
         rec.path, grid, sector, sim.speed_kmh, speed_kmh=rec.speed_kmh,
@@ -133,7 +117,7 @@ def build_problem(spec: IdentificationSpec | dict) -> Problem:
         sector=sector,
         speed=sim.speed_kmh / 3.6,
         case_fingerprint=setup.fingerprint + ("" if spec.forward.restart else ":norestart"),
-        true_theta=true_theta_of(rec.path, layout),
+        true_theta=header.true_theta(layout),
     )
     check_problem(problem)
     return problem

@@ -21,6 +21,7 @@ from fem.model import Model, discretize
 from fem.static import Design, StaticState, form_find, solve_static
 from inverse.layout import ParameterLayout
 from problem.parameters import layout_for, read_parameters, to_deviations
+from problem.record_header import RecordHeader
 from problem.spec import ForwardSpec
 
 __all__ = ["ForwardSetup", "build_setup", "init_petsc", "shared_setup"]
@@ -54,19 +55,11 @@ class ForwardSetup:
         h.update(str(self.spec.n_modes).encode())
         return h.hexdigest()[:32]
 
-    def basis_mismatch(self, record_path: str) -> str | None:
+    def basis_mismatch(self, header: RecordHeader) -> str | None:
         """Why a synthetic record was simulated with another modal basis than this setup's
         (its ``n_modes`` / ``basis_fingerprint`` attributes), or None (the same, or a measured
         record without them). Then chi2/nu measures the modal truncation, not the geometry."""
-        if not str(record_path).endswith(".nc"):
-            return None
-        import xarray as xr
-
-        try:
-            with xr.open_dataset(record_path) as ds:
-                attrs = dict(ds.attrs)
-        except (OSError, ValueError):
-            return None
+        attrs = header.attrs
         used = self.spec.n_modes or int(getattr(self.basis, "n_modes", 0))
         theirs = str(attrs.get("basis_fingerprint", ""))
         mine = str(getattr(self.basis, "fingerprint", ""))
@@ -74,7 +67,7 @@ class ForwardSetup:
         if (not theirs or theirs == mine) and n == used:
             return None
         return (
-            f"{record_path}: simulated with {n} modes (basis {theirs[:12] or '?'}), this run uses "
+            f"{header.path}: simulated with {n} modes (basis {theirs[:12] or '?'}), this run uses "
             f"{used} (basis {mine[:12]}): for a synthetic record give the --f-max / --n-modes "
             "it was made with, else the misfit measures the modal truncation, not the geometry"
         )

@@ -86,18 +86,19 @@ def test_gn_report_says_where_the_posterior_is_the_prior():
 def test_a_record_of_another_modal_basis_is_named(tmp_path):
     from types import SimpleNamespace as NS
 
+    from problem.record_header import read_record_header
     from problem.setup import ForwardSetup
 
     rec = tmp_path / "ref.nc"
     xr.Dataset(attrs={"n_modes": 739, "basis_fingerprint": "3933875b61bd84dd"}).to_netcdf(rec)
     same = NS(spec=NS(n_modes=None), basis=NS(n_modes=739, fingerprint="3933875b61bd84dd"))
-    assert ForwardSetup.basis_mismatch(same, str(rec)) is None
+    assert ForwardSetup.basis_mismatch(same, read_record_header(str(rec))) is None
     other = NS(spec=NS(n_modes=None), basis=NS(n_modes=1500, fingerprint="a0a0a0a0a0a0a0a0"))
-    why = ForwardSetup.basis_mismatch(other, str(rec))
+    why = ForwardSetup.basis_mismatch(other, read_record_header(str(rec)))
     assert "739 modes" in why and "uses 1500" in why and "--f-max" in why
     measured = tmp_path / "measured.nc"
     xr.Dataset(attrs={"speed_kmh": 192.0}).to_netcdf(measured)  # no basis attributes
-    assert ForwardSetup.basis_mismatch(other, str(measured)) is None
+    assert ForwardSetup.basis_mismatch(other, read_record_header(str(measured))) is None
 
 
 def test_the_cli_prints_a_user_warning_on_one_line(capsys):

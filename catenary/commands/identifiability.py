@@ -57,7 +57,6 @@ def add_parser(sub) -> None:
 
 def geometry_of(args, setup):
     """(full-layout vector in m, label) of ``--geometry`` / ``--reference`` (default design)."""
-    import numpy as np
 
     full = setup.layout_full
     if args.geometry:
@@ -65,20 +64,14 @@ def geometry_of(args, setup):
 
         return read_parameters(args.geometry, full), f"geometry {args.geometry}"
     if args.reference:
-        import xarray as xr
+        from problem.record_header import read_record_header
 
-        try:
-            with xr.open_dataset(args.reference) as ds:
-                if "true_parameters" not in ds:
-                    raise UserError(
-                        f"{args.reference}: --reference: no true_parameters (a measured "
-                        "record); give the geometry with --geometry"
-                    )
-                names = [str(n) for n in ds["parameter"].values]
-                values = dict(zip(names, ds["true_parameters"].values.astype(float), strict=True))
-        except (OSError, ValueError) as e:
-            raise UserError(f"{args.reference}: --reference: cannot read: {e}") from None
-        theta = np.array([values.get(n, 0.0) for n in full.names])
+        theta = read_record_header(args.reference).true_theta(full)
+        if theta is None:
+            raise UserError(
+                f"{args.reference}: --reference: no true_parameters (a measured record, or not "
+                "a readable netCDF file); give the geometry with --geometry"
+            )
         return theta, f"the true geometry of {args.reference}"
     return full.zeros(), "the design"
 
@@ -88,12 +81,11 @@ def _force_std(args) -> float:
     if args.force_std is not None:
         return args.force_std
     if args.reference:
-        import xarray as xr
+        from problem.record_header import read_record_header
 
-        with xr.open_dataset(args.reference) as ds:
-            v = float(ds.attrs.get("noise_std_N", 0.0))
-        if v > 0:
-            return v
+        stated = read_record_header(args.reference).noise_std
+        if stated is not None:
+            return stated
     return 2.0
 
 

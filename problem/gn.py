@@ -11,6 +11,7 @@ and covariance, identifiability, weakest directions, chi2/nu per block, at-bound
 from __future__ import annotations
 
 import functools
+import hashlib
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +47,7 @@ __all__ = [
     "check_spans_covered",
     "gn_journal",
     "gn_run_config",
+    "portable_spec",
     "record_noise_std",
     "run_gn",
     "write_gn_result",
@@ -245,10 +247,28 @@ def build_gn(
     )
     problem = GNProblem(GNParameters.from_layout(layout), ObservationSet(observations))
     key = run_key(
-        case=setup.fingerprint, spec=spec.to_dict(), force_std=force_std, survey_std=survey_std,
-        nuisances=list(estimate_nuisances),
+        case=setup.fingerprint, spec=portable_spec(spec), force_std=force_std,
+        survey_std=survey_std, nuisances=list(estimate_nuisances),
     )  # fmt: skip
     return GNSetup(spec, problem, layout, factory, truth, key)
+
+
+def portable_spec(spec: IdentificationSpec) -> dict:
+    """``spec`` as its run key sees it: each data file by its name (it labels the record's
+    nuisances and chi2) and the sha256 of its bytes, not by its path; no case path, basis cache
+    or basis file (the setup's fingerprint holds the model and basis). A work folder moved or
+    copied elsewhere so replays its journals, and an edited record starts afresh."""
+    d = spec.to_dict()
+    for k in ("case", "cache_dir", "modes_file"):
+        d["forward"].pop(k, None)
+    files = []
+    for o in d.pop("observations"):
+        path = Path(o.pop("path"))
+        files.append(
+            {**o, "name": path.name, "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+        )
+    d["observations"] = files
+    return d
 
 
 class BatchLog:

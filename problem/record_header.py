@@ -9,6 +9,7 @@ force trace names the problem).
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -16,7 +17,16 @@ import numpy as np
 from inverse.errors import UserError
 from inverse.layout import ParameterLayout
 
-__all__ = ["RecordHeader", "read_record_header"]
+__all__ = ["RecordHeader", "geometry_fingerprint", "read_record_header"]
+
+
+def geometry_fingerprint(case_name: str, names, theta) -> str:
+    """sha256 (hex) of a case name and its geometry deviations (parameter names and values, m,
+    rounded to 1 nm): records of one as-built catenary share it, whatever their speed."""
+    h = hashlib.sha256(str(case_name).encode())
+    for n, v in zip(names, np.asarray(theta, dtype=float), strict=True):
+        h.update(f"{n}={round(float(v) * 1e9)};".encode())
+    return h.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -42,8 +52,6 @@ class RecordHeader:
             return str(self.attrs["geometry_fingerprint"])
         if self.true_parameters is None:
             return None
-        from problem.runs import geometry_fingerprint  # here: it loads numba (about 1 s)
-
         names = list(self.true_parameters)
         values = [self.true_parameters[n] for n in names]
         return geometry_fingerprint(str(self.attrs.get("case", "")), names, values)

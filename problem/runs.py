@@ -15,10 +15,10 @@ from fem.signal import lowpass
 from inverse.errors import UserError
 from inverse.identify import software_version
 from problem.parameters import DROPPER_DRAWS, as_built_reference
+from problem.record_header import geometry_fingerprint
 from problem.setup import ForwardSetup
 
 __all__ = [
-    "geometry_fingerprint",
     "parse_range",
     "simulate_geometry",
     "synthesise",
@@ -38,17 +38,6 @@ def parse_range(text: str | None, option: str = "--spans") -> tuple[int, int] | 
     if a > b:
         raise UserError(f"{option}: FIRST must be <= LAST, got {text!r}")
     return a, b
-
-
-def geometry_fingerprint(case_name: str, names, theta) -> str:
-    """sha256 (hex) of a case name and its geometry deviations (parameter names and values, m,
-    rounded to 1 nm): records of one as-built catenary share it, whatever their speed."""
-    import hashlib
-
-    h = hashlib.sha256(str(case_name).encode())
-    for n, v in zip(names, np.asarray(theta, dtype=float), strict=True):
-        h.update(f"{n}={round(float(v) * 1e9)};".encode())
-    return h.hexdigest()
 
 
 def _label(ds: xr.Dataset, setup: ForwardSetup, **attrs) -> xr.Dataset:

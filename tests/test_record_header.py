@@ -8,8 +8,7 @@ import pytest
 import xarray as xr
 
 from inverse.errors import UserError
-from problem.record_header import read_record_header
-from problem.runs import geometry_fingerprint
+from problem.record_header import geometry_fingerprint, read_record_header
 
 
 def _layout(names):

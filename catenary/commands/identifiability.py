@@ -57,7 +57,6 @@ def add_parser(sub) -> None:
 
 def geometry_of(args, setup):
     """(full-layout vector in m, label) of ``--geometry`` / ``--reference`` (default design)."""
-
     full = setup.layout_full
     if args.geometry:
         from problem.parameters import read_parameters

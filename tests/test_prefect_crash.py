@@ -32,7 +32,9 @@ from tests.test_slurm_cluster import _slurm_up
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 HEARTBEAT_S = 30  # Prefect's minimum
-WITHIN_S = 45  # automation window; >= 1.5 heartbeats here to keep the test short
+WITHIN_S = 90  # automation window: 3 heartbeats, as deploy/slurm/crash_automation.py advises.
+# CI (session 10) saw a live run CRASHED under the 1.5-heartbeat window of 45 s: a heartbeat that
+# reaches the trigger more than 15 s late lets the bucket expire on a run still alive.
 
 
 def test_crash_automation_definition():
@@ -237,6 +239,19 @@ def _heartbeats(srv: Server, run_id: str) -> int:
     return len(srv.rest("POST", "/events/filter", flt)["events"])
 
 
+def _timeline(srv: Server, run_id: str) -> str:
+    """The run's state and message, and its heartbeats' occurred/received times, for failures."""
+    run = srv.rest("GET", f"/flow_runs/{run_id}")
+    flt = {
+        "filter": {"resource": {"id": [f"prefect.flow-run.{run_id}"]}, "order": "ASC"},
+        "limit": 50,
+    }
+    events = srv.rest("POST", "/events/filter", flt)["events"]
+    lines = [f"state {run['state']['type']}: {run['state'].get('message')!r}"]
+    lines += [f"  {e['event']}: occurred {e['occurred']}, received {e['received']}" for e in events]
+    return "\n".join(lines)
+
+
 def _pid(pid_file: Path) -> tuple[int, str]:
     pid, _, job = pid_file.read_text().partition(" ")
     return int(pid), job.strip()
@@ -282,12 +297,14 @@ def test_killed_worker_and_flow_run_crashed_by_heartbeat_automation(server):
     pid, _ = _pid(pid_file)
     # the automation arms on a heartbeat: a run killed before its first one stays RUNNING
     _wait(lambda: _heartbeats(server, run_id), 60, "a heartbeat event of the flow run")
+    assert _state(server, run_id)["type"] == "RUNNING", _timeline(server, run_id)
     os.killpg(worker.pid, signal.SIGKILL)  # the worker first: nobody sees the exit code
     worker.wait(10)
     os.kill(pid, signal.SIGKILL)
     t_kill = time.monotonic()
     time.sleep(2)
-    assert _state(server, run_id)["type"] == "RUNNING"  # a zombie until the automation acts
+    # a zombie until the automation acts
+    assert _state(server, run_id)["type"] == "RUNNING", _timeline(server, run_id)
     state = _wait(
         lambda: (s := _state(server, run_id))["type"] == "CRASHED" and s,
         WITHIN_S + HEARTBEAT_S + 30,

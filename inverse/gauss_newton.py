@@ -35,6 +35,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
+from scipy.stats import chi2 as chi2_dist
 
 from inverse.errors import UserError
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
@@ -77,8 +78,9 @@ __all__ = [
 # of a window starts at the damping of the last accepted step, not at lambda0 (session 6);
 # 4: the damping follows a trust radius with MINPACK's updates (session 7); 5: multistart
 # starts ranked by the Phi predicted after refitting the swapped candidate (session 8); 6: a
-# descent whose damping has grown tries the Gauss-Newton step (lambda0) before it stops
-GN_REVISION = 6
+# descent whose damping has grown tries the Gauss-Newton step (lambda0) before it stops; 7:
+# the multistart trigger looks at each data block's chi2, not at chi2 pooled over all blocks
+GN_REVISION = 7
 
 
 def _parabola_shrink(slope: float, phi0: float, phi1: float) -> float:
@@ -104,7 +106,7 @@ class GNConfig:
     column_length : m after a parameter's x where its column is truncated; None = whole record.
     max_iterations : accepted steps per descent (each followed by one Jacobian batch); a swap
         or a multistart that is kept starts a new descent with its own budget. A descent that
-        used its budget with chi2 per point still above ``multistart_chi2`` goes on to the swaps.
+        used its budget while the data misfit (see ``multistart_chi2``) goes on to the swaps.
     max_rejections : consecutive rejected trial steps before a window stops.
     ftol, chi2_tol : the descent ends when a step lowers Phi, or the linear model predicts it
         would lower Phi, by less than ``max(ftol * Phi, chi2_tol)`` (Phi is in chi2 units: a
@@ -125,7 +127,8 @@ class GNConfig:
     swap_block_length : longest run of consecutive pairs exchanged together in a swap trial
         (1 = one pair at a time).
     multistart_starts, multistart_iterations, multistart_chi2 : when no swap lowers Phi and
-        chi2 per data point is still above ``multistart_chi2`` (model or basin error), short
+        the data misfit (model or basin error: some block, or all data pooled, has chi2 above
+        ``multistart_chi2`` per point and above its 99.9 % quantile under noise alone), short
         descents of ``multistart_iterations`` steps from ``multistart_starts`` swap candidates
         (the mirror image first, then the lowest Phi); the best end point is kept if it lowers
         Phi (0 starts = off).
@@ -700,9 +703,26 @@ class _Window:
         js = self.jacobian(s) * self.scale
         return js.T @ s.residual_w + (self.z_of(s) - self.mean) / self.scale
 
-    def misfit(self, s: _State) -> float:
-        """chi2 per data point at ``s`` (about chi2/nu when the data outnumber the unknowns)."""
-        return s.chi2 / max(1, self.p.observations.n_data)
+    def misfits(self, s: _State) -> bool:
+        """Whether the data at ``s`` are misfit: some residual block, or all data pooled, has
+        chi2 above ``multistart_chi2`` per point and above its 99.9 % quantile under noise
+        alone (chi2 with the block's size as degrees of freedom).
+
+        Per block, because a pooled chi2 hides one block's misfit behind another's good fit
+        (ca220-small seed 4, misaligned record: force 2.12 per point, survey 0.87, pooled
+        1.90 under the threshold of 2; the descent stopped with pair 8's wires exchanged). The
+        quantile keeps a small block (4 survey points: chi2/n > 2 by noise alone 9 % of the
+        time) from starting multistarts on noise.
+        """
+        obs = self.p.observations
+        r2 = s.residual_w**2
+        slices = [*obs.block_slices, slice(0, obs.n_data)]
+        for b in slices:
+            n = b.stop - b.start
+            chi2 = float(r2[b].sum())
+            if n and chi2 > self.cfg.multistart_chi2 * n and chi2 > chi2_dist.ppf(0.999, n):
+                return True
+        return False
 
     # the loop ----------------------------------------------------------------------------
     def enough(self, s: _State) -> float:
@@ -802,7 +822,7 @@ class _Window:
             reason = stalled
             # a descent that used its steps while chi2 per point is still far above 1 is
             # crawling in a wrong basin (twin wires exchanged): that is what the swaps are for
-            crawling = reason == "max_iterations" and self.misfit(s) > cfg.multistart_chi2
+            crawling = reason == "max_iterations" and self.misfits(s)
             if not (
                 cfg.swap_trials
                 and swap_rounds < cfg.max_swap_rounds
@@ -812,7 +832,7 @@ class _Window:
             swap_rounds += 1
             swapped, n, ranked = self.swap_trial(s, J)
             stats["swap_trials"] += n
-            if swapped is None and cfg.multistart_starts and self.misfit(s) > cfg.multistart_chi2:
+            if swapped is None and cfg.multistart_starts and self.misfits(s):
                 swapped = self.multistart(s, ranked[: cfg.multistart_starts], stats, lam_ok)
             if swapped is None:
                 break

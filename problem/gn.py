@@ -75,8 +75,9 @@ FE_GN_DEFAULTS = {
     "restart_per": "span",
     "cutoffs": [2.0, 5.0, 10.0],
     "multistart_starts": 3,
-    # multistarts while chi2 per data point is above 2 (the library's 3 let seed 6 stop in the
-    # mirror image at 2.9: one correct fit's chi2/nu scatters +-0.15 at nu ~ 100)
+    # multistarts while some data block's chi2 per point is above 2 (the library's 3 let seed 6
+    # stop in the mirror image at 2.9: one correct fit's chi2/nu scatters +-0.15 at nu ~ 100);
+    # per block since GN_REVISION 7 (seed 4's misaligned record: force 2.12, pooled 1.90)
     "multistart_chi2": 2.0,
     # multistart descents of 8 steps (the library's 4 left seed 2 in a local minimum at chi2/nu
     # 42 and 1.83 mm; with 8 it reaches 1.01 mm at chi2/nu 1.01, and seeds 1, 3, 4, 6 stay in

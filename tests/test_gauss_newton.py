@@ -590,3 +590,35 @@ def test_a_swap_is_kept_only_if_it_lowers_phi_by_swap_min_decrease():
     assert gain > 1.0  # the swap's gain, far below 1e9
     assert runs[1e9].windows[0].swaps_accepted == 0
     assert np.abs(runs[1e9].theta - truth).max() > 0.02
+
+
+def test_multistart_trigger_reads_each_block_not_the_pooled_chi2():
+    """A block fit at 2.25 per point beside a good one starts the multistart although the
+    pooled chi2 per point (1.74) is under ``multistart_chi2`` = 2 (ca220-small seed 4's
+    misaligned record); a 16-row block at 2.25 per point (chi2 36, under its 99.9 % quantile
+    39.25 under noise alone) does not; at 2.89 per point (46.2) it does."""
+    from types import SimpleNamespace
+
+    from inverse.gauss_newton import _Window
+    from inverse.replay import ReplayingEvaluator
+
+    par = dropper_parameters(n_spans=1, positions=4)
+    x = model_grid(80.0)
+    toy = LinearToy(par, x, seed=2)
+    a = RecordObservation("a", x, x, toy.base, (5.0, 75.0), SPEED, DT, 2.0, estimate=())
+    b = RecordObservation("b", x, x, toy.base, (5.0, 25.0), SPEED, DT, 2.0, estimate=())
+    obs = ObservationSet([a, b])
+    assert [s.stop - s.start for s in obs.block_slices] == [55, 16]
+    win = _Window(
+        GNProblem(par, obs), ReplayingEvaluator(SerialEvaluator(toy)),
+        GNConfig(multistart_chi2=2.0), np.arange(len(par)),
+    )  # fmt: skip
+
+    def misfits(ra: float, rb: float) -> bool:
+        return win.misfits(SimpleNamespace(residual_w=np.r_[np.full(55, ra), np.full(16, rb)]))
+
+    assert misfits(1.5, 0.0)  # pooled 123.75 / 71 = 1.74 per point
+    assert not misfits(0.0, 1.5)  # the small block: 36 < 39.25
+    assert misfits(0.0, 1.7)
+    assert not misfits(1.0, 1.0)
+    assert misfits(1.45, 1.45)  # 2.1 per point everywhere

@@ -820,8 +820,8 @@ class _Window:
                 if decrease < self.enough(s) and lam <= cfg.lambda0:
                     stalled = "ftol"  # a small gain with a short step goes on to that trial
             reason = stalled
-            # a descent that used its steps while chi2 per point is still far above 1 is
-            # crawling in a wrong basin (twin wires exchanged): that is what the swaps are for
+            # a descent that used its steps while the data are still misfit is crawling in a
+            # wrong basin (twin wires exchanged): that is what the swaps are for
             crawling = reason == "max_iterations" and self.misfits(s)
             if not (
                 cfg.swap_trials

@@ -238,7 +238,7 @@ def _heartbeats(srv: Server, run_id: str) -> int:
 
 
 def _timeline(srv: Server, run_id: str) -> str:
-    """The run's state and message, and its heartbeats' occurred/received times, for failures."""
+    """The run's state and message, and its events' occurred/received times, for failures."""
     run = srv.rest("GET", f"/flow_runs/{run_id}")
     flt = {
         "filter": {"resource": {"id": [f"prefect.flow-run.{run_id}"]}, "order": "ASC"},

@@ -225,28 +225,27 @@ def _wait(predicate, timeout: float, what: str, poll: float = 0.5):
     pytest.fail(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
+def _events(srv: Server, run_id: str, names: list[str] | None = None) -> list[dict]:
+    """The server's events of the run (up to 50, oldest first), of these names if given."""
+    flt = {"resource": {"id": [f"prefect.flow-run.{run_id}"]}, "order": "ASC"}
+    if names is not None:
+        flt["event"] = {"name": names}
+    return srv.rest("POST", "/events/filter", {"filter": flt, "limit": 50})["events"]
+
+
 def _heartbeats(srv: Server, run_id: str) -> int:
     """Number of ``prefect.flow-run.heartbeat`` events the server has for the run."""
-    flt = {
-        "filter": {
-            "event": {"name": ["prefect.flow-run.heartbeat"]},
-            "resource": {"id": [f"prefect.flow-run.{run_id}"]},
-        },
-        "limit": 50,
-    }
-    return len(srv.rest("POST", "/events/filter", flt)["events"])
+    return len(_events(srv, run_id, ["prefect.flow-run.heartbeat"]))
 
 
 def _timeline(srv: Server, run_id: str) -> str:
     """The run's state and message, and its events' occurred/received times, for failures."""
-    run = srv.rest("GET", f"/flow_runs/{run_id}")
-    flt = {
-        "filter": {"resource": {"id": [f"prefect.flow-run.{run_id}"]}, "order": "ASC"},
-        "limit": 50,
-    }
-    events = srv.rest("POST", "/events/filter", flt)["events"]
-    lines = [f"state {run['state']['type']}: {run['state'].get('message')!r}"]
-    lines += [f"  {e['event']}: occurred {e['occurred']}, received {e['received']}" for e in events]
+    state = _state(srv, run_id)
+    lines = [f"state {state['type']}: {state.get('message')!r}"]
+    lines += [
+        f"  {e['event']}: occurred {e['occurred']}, received {e['received']}"
+        for e in _events(srv, run_id)
+    ]
     return "\n".join(lines)
 
 

@@ -12,15 +12,14 @@ import sys
 import warnings
 
 from catenary import __version__
-from fem.errors import UserError as ModelInputError
-from inverse.errors import UserError as IdentificationInputError
+from common.errors import UserError
 
 # command name -> module catenary.commands.<name>; imported only when needed (a command's
 # imports are its own: ``simulate`` does not load the identification or Prefect)
 COMMANDS = (
     "static", "modes", "simulate", "synth", "identify", "identifiability", "line", "demo", "plot"
 )  # fmt: skip
-USER_ERRORS = (ModelInputError, IdentificationInputError)
+USER_ERRORS = (UserError,)
 
 
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:

@@ -1,10 +1,10 @@
-"""User-facing errors: each names the file, the field and what is allowed."""
+"""The case-file error (a :class:`common.errors.UserError` naming the file, key and problem)."""
 
 from __future__ import annotations
 
+from common.errors import UserError
 
-class UserError(Exception):
-    """An error in user input; the CLI prints it on one line and exits with status 2."""
+__all__ = ["CaseError", "UserError"]
 
 
 class CaseError(UserError):

@@ -1,10 +1,12 @@
-"""Contact-force post-processing: zero-phase low-pass filter and EN 50318-style statistics."""
+"""Contact-force post-processing: EN 50318-style statistics (the low-pass is
+:func:`common.lowpass.lowpass`, re-exported here)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from fem.errors import UserError
+from common.errors import UserError
+from common.lowpass import lowpass
 
 __all__ = ["lowpass", "contact_statistics", "STAT_NAMES"]
 
@@ -17,31 +19,6 @@ STAT_NAMES = (
     "stat_min_contact_force",
     "contact_loss_percent",
 )
-
-
-def lowpass(
-    signal: np.ndarray, time_step: float, cutoff_hz: float = 20.0, order: int = 4
-) -> np.ndarray:
-    """Zero-phase Butterworth low-pass (forward-backward, ``scipy.signal.sosfiltfilt``).
-
-    Parameters
-    ----------
-    signal : (n,) samples at a constant ``time_step`` (s).
-    cutoff_hz : Hz, -3 dB frequency of the single pass (the two passes give -6 dB there).
-    order : order of the single-pass filter (the zero-phase result has twice the roll-off).
-    """
-    from scipy.signal import butter, sosfiltfilt
-
-    x = np.asarray(signal, dtype=float)
-    fs = 1.0 / time_step
-    if not 0.0 < cutoff_hz < 0.5 * fs:
-        raise UserError(
-            f"filter: cutoff_hz: must be in (0, {0.5 * fs:g}) Hz (Nyquist), got {cutoff_hz}"
-        )
-    if order < 1 or order > 12:
-        raise UserError(f"filter: order: must be in 1..12, got {order}")
-    sos = butter(order, cutoff_hz, btype="low", fs=fs, output="sos")
-    return sosfiltfilt(sos, x)
 
 
 def contact_statistics(

@@ -33,9 +33,9 @@ from prefect import flow, get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 from prefect.cache_policies import NO_CACHE
 
+from common.errors import UserError
 from flows.context import current_ranks, make_evaluator, run_collective
 from flows.progress import CountingEvaluator, Progress, progress_path, schedule_sizes
-from inverse.errors import UserError
 from inverse.identify import IdentifyConfig, UnitRecord
 from inverse.schedules import build_schedule
 from problem.identification import Problem, build_problem, identify_problem

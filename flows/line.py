@@ -36,8 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fem.errors import UserError as _FemUserError
-from inverse.errors import UserError as _InverseUserError
+from common.errors import UserError
 
 __all__ = [
     "ALGORITHMS",
@@ -65,7 +64,7 @@ _SECTION_KEYS = ("name", "case", "records", "survey", "algorithm", "config")
 _LINE_KEYS = ("name", "overlap_spans")
 
 
-class LineManifestError(_FemUserError, _InverseUserError):
+class LineManifestError(UserError):
     """An invalid line manifest: the message names the file, the section and the key."""
 
     def __init__(self, file: str, where: str, key: str, problem: str):

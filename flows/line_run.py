@@ -22,6 +22,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from common.errors import UserError
 from flows.context import evaluator_ranks
 from flows.line import (
     LineManifest,
@@ -37,7 +38,6 @@ from flows.line import (
     tile_line,
     tiling_table,
 )
-from inverse.errors import UserError
 from inverse.io import write_dataset_atomic
 from problem.spec import ForwardSpec, IdentificationSpec, Observation, default_cache_dir
 

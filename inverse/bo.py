@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
-from inverse.errors import UserError
+from common.errors import UserError
 
 __all__ = [
     "BOConfig",

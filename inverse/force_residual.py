@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cholesky, toeplitz
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.residuals import ResidualBlock
 
 __all__ = [

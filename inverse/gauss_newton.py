@@ -37,7 +37,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from scipy.stats import chi2 as chi2_dist
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
 from inverse.gn_continuation import continuation_cutoffs, low_passed_observations
 from inverse.gn_parameters import GNParameters

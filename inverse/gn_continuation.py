@@ -11,28 +11,19 @@ from __future__ import annotations
 
 import functools
 
-import numpy as np
-
-from inverse.errors import UserError
+from common.errors import UserError
+from common.lowpass import lowpass
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 
-__all__ = ["continuation_cutoffs", "butterworth_lowpass", "low_passed_observations"]
-
-
-def butterworth_lowpass(signal: np.ndarray, dt: float, cutoff_hz: float, order: int = 4):
-    """Zero-phase Butterworth low-pass (forward-backward) at ``cutoff_hz`` (Hz); dt in s."""
-    from scipy.signal import butter, sosfiltfilt
-
-    sos = butter(order, cutoff_hz, btype="low", fs=1.0 / dt, output="sos")
-    return sosfiltfilt(sos, np.asarray(signal, dtype=float))
+__all__ = ["continuation_cutoffs", "low_passed_observations"]
 
 
 def low_passed_observations(obs: ObservationSet, cutoff_hz: float) -> ObservationSet:
     """``obs`` with every force record seen through a further low-pass at ``cutoff_hz`` (Hz)."""
     if not cutoff_hz > 0:
         raise UserError(f"config: gn.cutoffs: must be > 0 Hz, got {cutoff_hz}")
-    band = functools.partial(butterworth_lowpass, cutoff_hz=float(cutoff_hz))
+    band = functools.partial(lowpass, cutoff_hz=float(cutoff_hz))
     out = []
     for o in obs.observations:
         if isinstance(o, RecordObservation):

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from inverse.errors import UserError
+from common.errors import UserError
 
 __all__ = ["GNParameters", "pair_mean_and_difference", "twin_pairs", "windows_of"]
 

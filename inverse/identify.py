@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from common.errors import UserError
+from common.version import software_version
 from inverse.bo import BOConfig, next_trust_radius, optimise_subproblem, trust_box
-from inverse.errors import UserError
 from inverse.evaluator import EvalRequest, Evaluator
 from inverse.io import write_dataset_atomic
 from inverse.layout import ParameterLayout
@@ -33,19 +34,9 @@ __all__ = [
     "UnitRecord",
     "identify",
     "run_inline",
-    "software_version",
 ]
 
 INITIAL, FINAL = -1, -2  # subproblem index of the initial and the final evaluation
-
-
-def software_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("catenary-inverse")
-    except Exception:  # noqa: BLE001 - not installed
-        return "0+unknown"
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from inverse.errors import UserError
+from common.errors import UserError
 
 __all__ = [
     "DROPPER_BOUND",

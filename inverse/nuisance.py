@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from inverse.errors import UserError
+from common.errors import UserError
 
 __all__ = [
     "SPEED_VARIATION_LIMIT",
@@ -82,7 +82,7 @@ def check_speed_variation(
     """Speed variation (max - min) / mean over the sector from a record's time (s) and x (m).
 
     Speeds are averaged over windows of ``window_s`` seconds (odometry noise is not speed
-    variation). Returns the variation; raises :class:`~inverse.errors.UserError` above ``limit``.
+    variation). Returns the variation; raises :class:`~common.errors.UserError` above ``limit``.
     """
     t = np.asarray(time, dtype=float)
     x = np.asarray(x, dtype=float)

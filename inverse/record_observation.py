@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.evaluator import ForwardResult
 from inverse.force_residual import Filter, filter_noise, force_block, nyquist_step
 from inverse.nuisance import alignment_jacobian, sample_aligned

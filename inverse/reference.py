@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inverse.errors import UserError
+from common.errors import UserError
 
 __all__ = ["Reference", "RawRecord", "load_reference", "read_record", "SPEED_TOLERANCE_KMH"]
 

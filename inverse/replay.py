@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
 from inverse.store import Journal, as_float_list
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.layout import ParameterLayout
 
 __all__ = [

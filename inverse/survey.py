@@ -5,7 +5,7 @@ optional, as a column or per empty cell: the default std applies). ``x`` in m al
 ``wire`` one of ``messenger``, ``contact1``, ``contact2``; ``quantity`` ``height`` (z, m) or
 ``lateral`` (y, m); ``value`` and ``std`` in m. netCDF: variables ``x``, ``wire``, ``quantity``,
 ``value`` and optionally ``std`` on one dimension (``units`` ``m`` where given). A bad row gives
-a :class:`~inverse.errors.UserError` naming the file, the line and the column.
+a :class:`~common.errors.UserError` naming the file, the line and the column.
 
 :class:`SurveyObservation` compares a survey with the forward's static values at the survey
 points (``ForwardResult.observables["survey"]``, in the survey's order): no dynamics needed.
@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.evaluator import ForwardResult
 from inverse.residuals import ResidualBlock
 

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from common.errors import UserError
 from fem.signal import lowpass
 from fem.time_grid import time_grid
-from inverse.errors import UserError
 from inverse.gauss_newton import GN_REVISION, GNConfig, GNProblem
 from inverse.gn_dataset import gn_dataset
 from inverse.gn_parameters import GNParameters
@@ -311,7 +311,7 @@ def write_gn_result(
     """Write the GN result file ``out`` (``catenary_kind = identify-gn``) atomically; with the
     evaluator's ``log``, also how the evaluations went out: batch count, largest batch (a
     Jacobian: all columns of an iteration in one batch) and the evaluations of each rank."""
-    from inverse.identify import software_version
+    from common.version import software_version
 
     ds = gn_dataset(result, gn.problem, truth=gn.truth)
     ds.attrs.update(

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.gauss_newton import (
     GNProblem,
     GNResult,

@@ -24,10 +24,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.errors import UserError
 from fem.signal import lowpass
 from fem.time_grid import time_grid
 from inverse.data_worth import greedy_data_worth
-from inverse.errors import UserError
 from inverse.evaluator import EvalRequest
 from inverse.gauss_newton import GNConfig, GNProblem, jacobian_at
 from inverse.gn_parameters import GNParameters
@@ -471,7 +471,7 @@ def identifiability_dataset(res: IdentifiabilityResult):
     """The result as an xarray.Dataset (``catenary_kind = "identifiability"``), with units."""
     import xarray as xr
 
-    from inverse.identify import software_version
+    from common.version import software_version
 
     ds = xr.Dataset(
         {

@@ -13,9 +13,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from common.errors import UserError
 from fem.case import Case
 from fem.time_grid import time_grid
-from inverse.errors import UserError
 from inverse.layout import ParameterLayout
 from inverse.mpi_evaluator import ForwardFactory
 from inverse.reference import Reference, load_reference

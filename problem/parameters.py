@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from common.errors import UserError
 from fem.case import Case
 from fem.deviations import Deviations
-from inverse.errors import UserError
 from inverse.layout import (
     DROPPER_BOUND,
     MAST_BOUND,

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.layout import ParameterLayout
 
 __all__ = ["RecordHeader", "geometry_fingerprint", "read_record_header"]

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import xarray as xr
 
+from common.errors import UserError
+from common.version import software_version
 from fem.dynamics import simulate
 from fem.signal import lowpass
-from inverse.errors import UserError
-from inverse.identify import software_version
 from problem.parameters import DROPPER_DRAWS, as_built_reference
 from problem.record_header import geometry_fingerprint
 from problem.setup import ForwardSetup

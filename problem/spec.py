@@ -13,7 +13,7 @@ import os
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from inverse.errors import UserError
+from common.errors import UserError
 
 __all__ = [
     "DEFAULT_F_MAX_HZ",

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.errors import UserError
 from fem.model import Model, wire_height_at
 from fem.static import StaticState
-from inverse.errors import UserError
 
 __all__ = ["WIRES", "survey_values"]
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from common.errors import UserError
 from inverse.bo import BOConfig, optimise_subproblem
-from inverse.errors import UserError
 
 OPT = np.array([0.011, -0.007])
 B = np.array([[-0.025, 0.025], [-0.025, 0.025]])

@@ -13,8 +13,8 @@ import sys
 import numpy as np
 import pytest
 
+from common.errors import UserError
 from flows.progress import Progress, format_duration, schedule_sizes
-from inverse.errors import UserError
 from inverse.identify import SubproblemRecord
 from tests.conftest import FAST_TOY_CONFIG as FAST
 from tests.conftest import FE_TINY_CONFIG, fe_spec

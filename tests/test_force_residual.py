@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.evaluator import SerialEvaluator
 from inverse.force_residual import check_records_cover, filter_noise, force_block, nyquist_step
 from inverse.gauss_newton import GNProblem

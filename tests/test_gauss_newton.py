@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.evaluator import ForwardResult, SerialEvaluator
 from inverse.force_residual import filter_noise
 from inverse.gauss_newton import GNConfig, GNProblem, _parabola_shrink, jacobian_at

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from common.lowpass import lowpass
 from inverse.evaluator import ForwardResult
-from inverse.gn_continuation import butterworth_lowpass, low_passed_observations
+from inverse.gn_continuation import low_passed_observations
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from tests.support.gn_toys import DT, SPEED, butter_lowpass, model_grid
@@ -36,5 +37,5 @@ def test_low_passed_record_has_the_noise_of_the_composed_filter():
     assert np.max(np.abs(low.residual(sim, np.zeros(0)))) < 1e-9
     # and a 5 Hz band removes the 0.4 m ripple (about 37 Hz at SPEED) from the data
     d = low.observations[0].predict(sim, np.zeros(0))
-    smooth = butterworth_lowpass(butter_lowpass(clean, DT), DT, 5.0)
+    smooth = lowpass(butter_lowpass(clean, DT), DT, 5.0)
     np.testing.assert_allclose(d, np.interp(low.blocks[0].x, x, smooth), atol=1e-9)

@@ -56,7 +56,7 @@ def _gn(problem):
 
 
 def test_the_windowed_run_refuses_pair_means_first(tmp_path):
-    from inverse.errors import UserError
+    from common.errors import UserError
 
     prob, (par, x, _) = _problem()
     cfg = {"gn": {**CFG["gn"], "pair_means_first": True}}

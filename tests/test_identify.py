@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.evaluator import EvalRequest, SerialEvaluator
 from inverse.identify import identify
 from inverse.objective import error_fc, windows_for

@@ -1,8 +1,9 @@
 """The package layers import one way, with no cycle between modules (imports inside functions
 included): fem and inverse know nothing of each other, the joining layer ``problem`` sits on
-both, ``flows`` on it, the CLI ``catenary`` on top. Also: no Prefect or optimiser in ``fem``, no
-PETSc in ``inverse``, no test code in a product package, and no physics module reaching for
-``MPI.COMM_WORLD``.
+both, ``flows`` on it, the CLI ``catenary`` on top; all may import the bottom package ``common``
+(errors, version, low-pass: no physics, no optimiser, no solver). Also: no Prefect or optimiser
+in ``fem``, no PETSc in ``inverse``, no test code in a product package, and no physics module
+reaching for ``MPI.COMM_WORLD``.
 """
 
 from __future__ import annotations
@@ -13,15 +14,17 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("fem", "inverse", "problem", "flows", "catenary")
+PACKAGES = ("common", "fem", "inverse", "problem", "flows", "catenary")
 ALLOWED = {  # package -> the project packages it may import
-    "fem": set(),
-    "inverse": set(),
-    "problem": {"fem", "inverse"},
-    "flows": {"fem", "inverse", "problem"},
-    "catenary": {"fem", "inverse", "problem", "flows"},
+    "common": set(),
+    "fem": {"common"},
+    "inverse": {"common"},
+    "problem": {"common", "fem", "inverse"},
+    "flows": {"common", "fem", "inverse", "problem"},
+    "catenary": {"common", "fem", "inverse", "problem", "flows"},
 }
 FORBIDDEN_EXTERNAL = {
+    "common": {"petsc4py", "slepc4py", "mpi4py", "prefect", "skopt", "sklearn", "numba"},
     "fem": {"prefect", "skopt", "sklearn"},
     "inverse": {"petsc4py", "slepc4py", "prefect"},
     "problem": {"prefect"},

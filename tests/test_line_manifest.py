@@ -126,12 +126,10 @@ def test_manifest_file_errors(tmp_path):
         parse_line_manifest(_manifest(tmp_path, "[[section]\n"), builtin_cases=BUILTIN)
     with pytest.raises(LineManifestError, match="at least one"):
         parse_line_manifest(_manifest(tmp_path, "[line]\n"), builtin_cases=BUILTIN)
-    # a UserError of both layers: the CLI's handler catches it
-    from fem.errors import UserError as FemUserError
-    from inverse.errors import UserError as InverseUserError
+    # a user error: the CLI's handler catches it
+    from common.errors import UserError
 
-    assert issubclass(LineManifestError, FemUserError)
-    assert issubclass(LineManifestError, InverseUserError)
+    assert issubclass(LineManifestError, UserError)
 
 
 def test_inputs_hash_follows_contents_not_paths(tmp_path):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.evaluator import SerialEvaluator
 from inverse.gauss_newton import GNProblem
 from inverse.gn_run import identify_gn

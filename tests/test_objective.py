@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.objective import Window, error_fc, span_window, windows_for
 from inverse.reference import load_reference, read_record
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from inverse.errors import UserError
+from common.errors import UserError
 from problem.gn import check_records_agree
 from problem.identifiability import parse_observation_set
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from inverse.errors import UserError
+from common.errors import UserError
 from problem.parameters import (
     TABLE3_MM,
     as_built_reference,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from inverse.errors import UserError
+from common.errors import UserError
 from problem.record_header import geometry_fingerprint, read_record_header
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.schedules import Repeat, ScheduleConfig, Step, build_schedule
 from problem.parameters import layout_for
 from tests.support.toy import ca220_case as ca220

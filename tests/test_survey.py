@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from inverse.errors import UserError
+from common.errors import UserError
 from inverse.survey import Survey, read_survey, write_survey_csv
 
 GOOD = """# survey trolley, 2026-12-14

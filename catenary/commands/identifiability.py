@@ -4,7 +4,7 @@ which survey points are worth most, linearised at a geometry (nothing is identif
 from __future__ import annotations
 
 from catenary.commands.common import add_case, add_modes, forward_spec, world
-from inverse.errors import UserError
+from common.errors import UserError
 from problem.runs import parse_range
 from problem.setup import build_setup
 

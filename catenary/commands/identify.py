@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from catenary.commands.common import add_case, add_modes, forward_spec, world
+from common.errors import UserError
 from flows.progress import Progress, progress_path, schedule_sizes
-from inverse.errors import UserError
 from inverse.identify import IdentifyConfig
 from inverse.schedules import ALGORITHMS, build_schedule
 from problem.identification import build_problem, identify_problem

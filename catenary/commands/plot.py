@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from inverse.errors import UserError
+from common.errors import UserError
 
 
 def add_parser(sub) -> None:

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from catenary.commands.common import add_case, world
+from common.version import software_version
 from fem.case import load_case
 from fem.model import discretize
 from fem.static import form_find, solve_static
 from fem.static_output import static_dataset
-from inverse.identify import software_version
 from inverse.io import write_dataset_atomic
 from problem.parameters import layout_for, read_parameters, to_deviations
 from problem.setup import init_petsc

@@ -14,8 +14,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
+from common.lowpass import lowpass
 from inverse.evaluator import EvalRequest, ForwardResult
 from inverse.gn_parameters import GNParameters, twin_pairs
 
@@ -23,10 +23,7 @@ SPEED = 192.0 / 3.6  # m/s
 DT = 2e-3  # s
 
 
-def butter_lowpass(signal: np.ndarray, dt: float, cutoff_hz: float = 20.0, order: int = 4):
-    """The project's filter shape (fem/signal.py): 4th-order Butterworth, forward-backward."""
-    sos = butter(order, cutoff_hz, btype="low", fs=1.0 / dt, output="sos")
-    return sosfiltfilt(sos, np.asarray(signal, dtype=float))
+butter_lowpass = lowpass  # the project's filter: 4th-order Butterworth, forward-backward
 
 
 def dropper_parameters(

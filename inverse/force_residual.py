@@ -45,10 +45,16 @@ class FilterNoise:
     dt: float
     acf: np.ndarray
 
-    def covariance(self, n_points: int, step: int, raw_std: float) -> np.ndarray:
-        """(n, n) covariance (units^2) of ``n_points`` filtered samples ``step`` samples apart."""
-        lags = np.arange(n_points) * step
-        c = np.where(lags < self.acf.size, self.acf[np.minimum(lags, self.acf.size - 1)], 0.0)
+    def covariance(self, n_points: int, step: float, raw_std: float) -> np.ndarray:
+        """(n, n) covariance (units^2) of ``n_points`` filtered samples ``step`` samples (of
+        this filter's ``dt``) apart; a fractional ``step`` interpolates the autocorrelation
+        linearly (the filtered noise is band-limited far below 1 / dt)."""
+        if float(step) == int(step):
+            lags = np.arange(n_points) * int(step)
+            c = np.where(lags < self.acf.size, self.acf[np.minimum(lags, self.acf.size - 1)], 0.0)
+        else:
+            lags = np.arange(n_points) * float(step)
+            c = np.interp(lags, np.arange(self.acf.size), self.acf, right=0.0)
         return raw_std**2 * toeplitz(c)
 
     def correlation(self, step: int) -> float:
@@ -100,8 +106,9 @@ def force_block(
     sector : (x0, x1) m; data points are the record samples inside it (NaN samples refused).
     dt : s between record samples; raw_std : N, std of the raw (unfiltered) noise.
     step : samples between data points (see :func:`nyquist_step`).
-    noise : the filter's noise autocorrelation (:func:`filter_noise`); None = the record is
-        unfiltered white noise (std ``raw_std``, no correlation).
+    noise : the filter's noise autocorrelation (:func:`filter_noise`), measured at the spacing
+        where the raw noise is white (``noise.dt``, the raw record's; may differ from ``dt``);
+        None = the record is unfiltered white noise (std ``raw_std``, no correlation).
     whiten : True = full covariance of the data points (Cholesky), False = marginal std only.
     """
     if not raw_std > 0:
@@ -119,7 +126,9 @@ def force_block(
     if noise is None:
         std = np.full(idx.size, float(raw_std))
         return ResidualBlock(name, "N", x[idx], force[idx], std)
-    cov = noise.covariance(idx.size, step, raw_std)
+    ratio = step * dt / noise.dt  # data spacing in samples of the raw noise
+    cov = noise.covariance(idx.size, round(ratio) if abs(ratio - round(ratio)) < 1e-9 else ratio,
+                           raw_std)  # fmt: skip
     std = np.sqrt(np.diag(cov)).copy()
     chol = cholesky(cov, lower=True) if whiten else None
     return ResidualBlock(name, "N", x[idx], force[idx], std, chol)

@@ -164,7 +164,7 @@ class _Run:
 
     # -- evaluation with journal replay -------------------------------------------------------
     def errors_of(self, force: np.ndarray) -> dict[str, float]:
-        force = np.asarray(force, dtype=float)
+        force = self.ref.simulated(np.asarray(force, dtype=float))
         if force.shape != self.ref.x.shape:
             raise ValueError(
                 f"forward returned force of shape {force.shape}, "

@@ -49,6 +49,11 @@ class RecordObservation:
     band : optional further low-pass ``band(signal, dt)`` with cutoff ``cutoff_hz`` (below the
         record's filter), applied to the record's and the simulated force alike (frequency
         continuation, :meth:`low_passed`); data points then follow ``cutoff_hz``. None = none.
+    noise_dt : s between the raw record's samples, where its noise is white (``filt`` is
+        applied at that spacing to measure the noise covariance); None = ``dt``.
+    simulated_filter : a further filter ``f(signal, dt)`` the simulated force goes through
+        before the comparison (a record filtered by another filter than the model's); the
+        record's ``filt`` must then include it. None = none.
     """
 
     dynamic = True
@@ -72,15 +77,20 @@ class RecordObservation:
         key: str = "force",
         height_key: str = "contact_height",
         band: Filter | None = None,
+        noise_dt: float | None = None,
+        simulated_filter: Filter | None = None,
     ):
         self._args = dict(
             name=name, model_x=model_x, x=x, force=force, sector=sector, speed=speed, dt=dt,
             raw_std=raw_std, filt=filt, cutoff_hz=cutoff_hz, whiten=whiten,
             contact_height=contact_height, contact_height_std=contact_height_std,
-            estimate=estimate, key=key, height_key=height_key,
+            estimate=estimate, key=key, height_key=height_key, noise_dt=noise_dt,
+            simulated_filter=simulated_filter,
         )  # fmt: skip
         self.band = band
+        self.simulated_filter = simulated_filter
         self.dt = float(dt)
+        noise_dt = self.dt if noise_dt is None else float(noise_dt)
         if band is not None:
             force = band(np.asarray(force, dtype=float), dt)
             if filt is not None:
@@ -96,7 +106,7 @@ class RecordObservation:
         self.height_key = height_key
         self.anchor = 0.5 * (float(sector[0]) + float(sector[1]))
         self.step = nyquist_step(speed, dt, cutoff_hz)
-        noise = filter_noise(filt, dt) if filt is not None else None
+        noise = filter_noise(filt, noise_dt) if filt is not None else None
         fb = force_block(f"force:{name}", x, force, sector, dt, raw_std, self.step, noise, whiten)
         lo, hi = self.model_x[0], self.model_x[-1]
         if fb.x[0] < lo or fb.x[-1] > hi:
@@ -151,6 +161,8 @@ class RecordObservation:
         if s is None:
             raise ValueError(f"{self.name}: the forward returned no observable {key!r}")
         s = np.asarray(s, dtype=float)
+        if self.simulated_filter is not None and key == self.key:
+            s = self.simulated_filter(s, self.dt)
         if self.band is not None and key == self.key:
             s = self.band(s, self.dt)
         return s

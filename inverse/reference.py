@@ -1,33 +1,66 @@
 """The reference (measured or synthetic) contact force record, read and put on the model grid.
 
+A record says what its force is (:mod:`inverse.record_filter`): the raw force (the default), or
+the force after a stated low-pass. The raw force is filtered here exactly as the simulated force
+is (the case's zero-phase Butterworth), at the record's own sampling rate and before it is put on
+the model grid (no interpolation of the raw signal, no down-sampling without the low-pass
+first); a record at another rate than the model's time step is then interpolated by a cubic
+spline, which for a 20 Hz band at 200 Hz sampling or faster is accurate to about 1e-3 of the
+signal (tests/test_reference_forms.py measures it).
+
 Accepted files:
 
-- netCDF: a variable ``contact_force_filtered`` (preferred) or ``contact_force`` with a ``units``
-  attribute ``N`` (``newton`` accepted), on a coordinate ``x`` (m along the track) or ``time``
-  (s, converted with ``x = x_at_t0 + v t``). Speed: attribute ``speed_kmh`` (km/h) or ``speed``
-  (m/s), or a variable ``speed`` with units ``m/s`` or ``km/h``.
+- netCDF: a variable ``contact_force`` (the raw force) and/or ``contact_force_filtered`` (the
+  force after a low-pass), with a ``units`` attribute ``N`` (``newton`` accepted), on a
+  coordinate ``x`` (m along the track) or ``time`` (s, converted with ``x = x_at_t0 + v t``).
+  A filtered variable states its filter in attributes ``lowpass_hz``, ``lowpass_kind`` and
+  ``lowpass_order`` (files written by this tool do); a ``contact_force`` with these attributes
+  is a filtered force too. ``contact_force_filtered`` is used when its filter is known, else
+  ``contact_force``; a filtered force of unknown filter alone is refused. Speed: attribute
+  ``speed_kmh`` (km/h) or ``speed`` (m/s), or a variable ``speed`` with units ``m/s`` or
+  ``km/h``.
 - CSV: a header row with ``x`` or ``time`` and ``contact_force`` (N); comment lines before it may
-  state ``# speed_kmh = 192``, ``# speed = 53.33`` (m/s) and ``# units = N``.
+  state ``# speed_kmh = 192``, ``# speed = 53.33`` (m/s), ``# units = N``, and for a filtered
+  force ``# lowpass_hz = 20``, ``# lowpass_kind = butterworth-zero-phase`` and
+  ``# lowpass_order = 4``.
 
-A force in kN is refused (convert it to N, i.e. multiply by 1000, and set units to 'N').
+Samples must be uniform in time (spacing within 1 % of its median). A force in kN is refused
+(convert it to N, i.e. multiply by 1000, and set units to 'N').
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import re
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from common.errors import UserError
+from inverse.record_filter import (
+    FIELDS,
+    RecordFilter,
+    high_band_fraction,
+    model_filter,
+    stated_filter,
+)
 
 __all__ = ["Reference", "RawRecord", "load_reference", "read_record", "SPEED_TOLERANCE_KMH"]
 
 SPEED_TOLERANCE_KMH = 0.5
 _N_UNITS = {"n", "newton", "newtons"}
+UNIFORM_TOLERANCE = 0.01  # largest relative deviation of a sample spacing from its median
+# spectral checks of the stated form: share of the variance above twice the cutoff. Measured on
+# a ca220-small synthetic record (2 N noise, 40 Hz): raw 0.086; after the model's 20 Hz
+# zero-phase filter 3.5e-7, after a causal 20 Hz or a zero-phase 30 Hz Butterworth 1.5e-4
+RAW_LOOKS_FILTERED = 1e-3
+FILTERED_LOOKS_RAW = 1e-2
+# the label this tool has always given its filtered force (files without the lowpass_* fields)
+_OWN_LABEL = re.compile(r"contact force, ([0-9.]+) Hz zero-phase low-pass$")
 
 
 @dataclass(frozen=True)
@@ -39,6 +72,13 @@ class RawRecord:
     values: np.ndarray  # (n,) m or s, increasing
     force: np.ndarray  # (n,) N
     speed: float | None  # m/s
+    lowpass: RecordFilter | None = None  # the filter the force went through; None = raw
+    column: str = "contact_force"  # the variable or column the force came from
+
+    @property
+    def form(self) -> str:
+        """``"raw"`` or ``"filtered"``."""
+        return "raw" if self.lowpass is None else "filtered"
 
 
 @dataclass(frozen=True)
@@ -52,6 +92,11 @@ class Reference:
     sector : (x0, x1) analysis sector (m); the global ErrorFc window.
     speed : pantograph speed (m/s).
     source : file name (or a label).
+    form : ``"raw"`` or ``"filtered"``: what the file held.
+    record_filter : the filter a filtered record went through (None for a raw one).
+    simulated_filter : a further filter the simulated force must go through to be compared
+        (a record filtered by another filter than the model's), None = none.
+    record_dt : s between the record's samples (its raw noise is white at that spacing).
     """
 
     x: np.ndarray
@@ -59,15 +104,30 @@ class Reference:
     sector: tuple[float, float]
     speed: float
     source: str = "<array>"
+    form: str = "filtered"
+    record_filter: RecordFilter | None = None
+    simulated_filter: RecordFilter | None = None
+    record_dt: float | None = None
 
     @property
     def fingerprint(self) -> str:
-        """sha256 of the grid, force, sector and speed (identifies the run for resume)."""
+        """sha256 of the grid, force, sector and speed, and of a further filter of the
+        simulated force when there is one (identifies the run for resume)."""
         h = hashlib.sha256()
         h.update(np.ascontiguousarray(self.x, dtype=float).tobytes())
         h.update(np.nan_to_num(np.ascontiguousarray(self.force, dtype=float), nan=-1e300).tobytes())
         h.update(np.array([*self.sector, self.speed], dtype=float).tobytes())
+        if self.simulated_filter is not None:
+            h.update(self.simulated_filter.describe().encode())
         return h.hexdigest()
+
+    def simulated(self, force: np.ndarray) -> np.ndarray:
+        """The simulated filtered force (N, on :attr:`x`) as this record is compared with it:
+        through :attr:`simulated_filter` when there is one."""
+        if self.simulated_filter is None:
+            return force
+        dt = float(np.median(np.diff(self.x))) / self.speed
+        return self.simulated_filter.apply(force, dt)
 
 
 def _speed_from_attr(src: str, name: str, value, units: str | None) -> float:
@@ -106,11 +166,7 @@ def _read_netcdf(path: Path) -> RawRecord:
     except (OSError, ValueError) as e:
         raise UserError(f"{src}: cannot read as netCDF: {e}") from None
     with ds:
-        for var in ("contact_force_filtered", "contact_force"):
-            if var in ds:
-                break
-        else:
-            raise UserError(f"{src}: needs a variable 'contact_force_filtered' or 'contact_force'")
+        var, lowpass = _netcdf_force(src, ds)
         da = ds[var]
         if "units" not in da.attrs:
             raise UserError(f"{src}: {var}: missing 'units' attribute (must be 'N')")
@@ -140,7 +196,36 @@ def _read_netcdf(path: Path) -> RawRecord:
             speed = _speed_from_attr(
                 src, "speed", ds["speed"].values, ds["speed"].attrs.get("units")
             )
-        return RawRecord(src, coord, values, np.asarray(da.values, dtype=float), speed)
+        force = np.asarray(da.values, dtype=float)
+        return RawRecord(src, coord, values, force, speed, lowpass, var)
+
+
+def _variable_filter(src: str, var: str, da) -> RecordFilter | None:
+    """The filter a netCDF force variable states (its ``lowpass_*`` attributes), else, for a
+    ``contact_force_filtered`` labelled as this tool labels its own, the tool's filter."""
+    stated = stated_filter(src, var, dict(da.attrs))
+    if stated is not None or var != "contact_force_filtered":
+        return stated
+    own = _OWN_LABEL.match(str(da.attrs.get("long_name", "")))
+    return model_filter(float(own.group(1))) if own else None
+
+
+def _netcdf_force(src: str, ds) -> tuple[str, RecordFilter | None]:
+    """(variable, its filter or None for raw) of the force of a netCDF record: the filtered
+    force when its filter is known, else the raw force; a filtered force of unknown filter
+    with no raw force beside it is a UserError."""
+    if "contact_force_filtered" in ds:
+        lowpass = _variable_filter(src, "contact_force_filtered", ds["contact_force_filtered"])
+        if lowpass is not None:
+            return "contact_force_filtered", lowpass
+        if "contact_force" not in ds:
+            raise UserError(
+                f"{src}: contact_force_filtered: filtered by an unknown filter; give the raw "
+                f"force as 'contact_force', or state the filter in attributes {', '.join(FIELDS)}"
+            )
+    if "contact_force" in ds:
+        return "contact_force", _variable_filter(src, "contact_force", ds["contact_force"])
+    raise UserError(f"{src}: needs a variable 'contact_force' (raw) or 'contact_force_filtered'")
 
 
 def _csv_numbers(src: str, line: int, row: str, header: list[str]) -> list[float]:
@@ -185,8 +270,20 @@ def _read_csv(path: Path, speed_kmh_cli: float | None) -> RawRecord:
                 f"{src}: {h}: force in kN; the contact force must be in N "
                 "(multiply by 1000 and name the column contact_force)"
             )
-    if "contact_force" not in lower:
-        raise UserError(f"{src}: header: needs a column 'contact_force' (N), got {header}")
+    columns = [c for c in ("contact_force", "contact_force_filtered") if c in lower]
+    if len(columns) != 1:
+        raise UserError(
+            f"{src}: header: needs one column 'contact_force' (N; raw, or filtered with "
+            f"# lowpass_hz, # lowpass_kind and # lowpass_order comments), got {header}"
+        )
+    column = columns[0]
+    lowpass = stated_filter(src, column, meta)
+    if column == "contact_force_filtered" and lowpass is None:
+        raise UserError(
+            f"{src}: contact_force_filtered: filtered by an unknown filter; give the raw force "
+            f"(column contact_force), or state the filter in comments "
+            f"'# lowpass_hz = ...', '# lowpass_kind = ...', '# lowpass_order = ...'"
+        )
     coord = "x" if "x" in lower else "time" if "time" in lower else None
     if coord is None:
         raise UserError(f"{src}: header: needs a column 'x' (m) or 'time' (s), got {header}")
@@ -202,8 +299,9 @@ def _read_csv(path: Path, speed_kmh_cli: float | None) -> RawRecord:
     elif speed_kmh_cli is not None:
         speed = speed_kmh_cli / 3.6
     return RawRecord(
-        src, coord, data[:, lower.index(coord)], data[:, lower.index("contact_force")], speed
-    )
+        src, coord, data[:, lower.index(coord)], data[:, lower.index(column)], speed, lowpass,
+        column,
+    )  # fmt: skip
 
 
 def read_record(path: str | os.PathLike, speed_kmh: float | None = None) -> RawRecord:
@@ -213,7 +311,7 @@ def read_record(path: str | os.PathLike, speed_kmh: float | None = None) -> RawR
         raise UserError(f"{path}: reference file not found")
     rec = _read_csv(path, speed_kmh) if path.suffix.lower() == ".csv" else _read_netcdf(path)
     if rec.speed is None and speed_kmh is not None:
-        rec = RawRecord(rec.source, rec.coord, rec.values, rec.force, speed_kmh / 3.6)
+        rec = dataclasses.replace(rec, speed=speed_kmh / 3.6)
     if rec.values.size < 2 or np.any(np.diff(rec.values) <= 0):
         raise UserError(f"{rec.source}: {rec.coord}: must be strictly increasing (>= 2 samples)")
     if not np.all(np.isfinite(rec.force)):
@@ -229,19 +327,21 @@ def load_reference(
     speed_kmh: float | None = None,
     x_at_t0: float = 0.0,
     record: RawRecord | None = None,
+    cutoff_hz: float = 20.0,
 ) -> Reference:
-    """Read a reference record and resample it (linearly) onto the simulation grid.
+    """Read a reference record, put it through the model's filter and onto the model grid.
 
     Parameters
     ----------
     path : netCDF or CSV file (see module docstring).
-    grid_x : (n,) positions of the simulation's samples (m).
+    grid_x : (n,) positions of the simulation's samples (m), uniform in time.
     sector : (x0, x1) analysis sector (m); the record must cover it.
     case_speed_kmh : speed of the case (km/h); the record's speed must agree within 0.5 km/h.
     speed_kmh : speed (km/h) given on the command line, used if the file states none; if both
         are given they must agree.
     x_at_t0 : position of the pantograph at time 0 of a time-based record (m).
     record : the file's :func:`read_record` with ``speed_kmh``, when the caller has read it.
+    cutoff_hz : Hz, the case's low-pass of the simulated force (zero-phase Butterworth, order 4).
     """
     rec = read_record(path, speed_kmh) if record is None else record
     src = rec.source
@@ -279,5 +379,71 @@ def load_reference(
             f"{src}: {rec.coord}: record covers {what}, shorter than the analysis sector "
             f"x {x0:.2f}..{x1:.2f} m"
         )
-    force = np.interp(grid_x, xr_, rec.force, left=np.nan, right=np.nan)
-    return Reference(grid_x.copy(), force, (x0, x1), float(speed), src)
+    record_dt = _uniform_spacing(rec) if rec.coord == "time" else _uniform_spacing(rec) / speed
+    model = model_filter(cutoff_hz)
+    _check_form(rec, record_dt, model)
+    if rec.lowpass is not None and rec.lowpass.same_as(model):
+        force, further = rec.force, None  # already through the model's filter
+    else:
+        if not 0.0 < cutoff_hz < 0.5 / record_dt:
+            raise UserError(
+                f"{src}: {rec.coord}: samples every {record_dt:.6g} s ({1 / record_dt:g} Hz) are "
+                f"too sparse for the {cutoff_hz:g} Hz filter (the record must be sampled above "
+                f"{2 * cutoff_hz:g} Hz)"
+            )
+        force, further = model.apply(rec.force, record_dt), rec.lowpass
+    model_dt = float(np.median(np.diff(grid_x))) / speed if grid_x.size > 1 else record_dt
+    if abs(record_dt - model_dt) <= 1e-9 * model_dt:
+        on_grid = np.interp(grid_x, xr_, force, left=np.nan, right=np.nan)
+    else:  # another rate: the band-limited force by a cubic spline, NaN outside the record
+        from scipy.interpolate import CubicSpline
+
+        inside = (grid_x >= xr_[0]) & (grid_x <= xr_[-1])
+        on_grid = np.full(grid_x.shape, np.nan)
+        on_grid[inside] = CubicSpline(xr_, force)(grid_x[inside])
+    return Reference(
+        grid_x.copy(), on_grid, (x0, x1), float(speed), src, rec.form, rec.lowpass, further,
+        float(record_dt),
+    )  # fmt: skip
+
+
+def _uniform_spacing(rec: RawRecord) -> float:
+    """The record's sample spacing (its coordinate's units); a spacing more than
+    :data:`UNIFORM_TOLERANCE` away from the median is a UserError naming the sample."""
+    d = np.diff(rec.values)
+    step = float(np.median(d))
+    off = np.flatnonzero(np.abs(d - step) > UNIFORM_TOLERANCE * step)
+    if off.size:
+        i = int(off[0])
+        raise UserError(
+            f"{rec.source}: {rec.coord}: samples must be uniform to be filtered; the spacing "
+            f"after sample {i} ({rec.coord} = {rec.values[i]:.6g}) is {d[i]:.6g}, the median "
+            f"{step:.6g} (allowed within {UNIFORM_TOLERANCE:.0%}); resample the raw record "
+            "uniformly (after an anti-aliasing low-pass)"
+        )
+    return step
+
+
+def _check_form(rec: RawRecord, dt: float, model: RecordFilter) -> None:
+    """Warn when the spectrum contradicts the stated form: a 'raw' force with (almost) no
+    variance above twice the model's cutoff, or a 'filtered' one with much."""
+    above = 2.0 * model.cutoff_hz
+    if above >= 0.5 / dt:
+        return
+    share = high_band_fraction(rec.force, dt, above)
+    if rec.lowpass is None and share < RAW_LOOKS_FILTERED:
+        warnings.warn(
+            f"{rec.source}: {rec.column}: read as the raw force, but only {share:.1e} of its "
+            f"variance lies above {above:g} Hz: it looks low-passed already. If it is, state "
+            f"its filter ({', '.join(FIELDS)}) or name it contact_force_filtered",
+            UserWarning,
+            stacklevel=3,
+        )
+    elif rec.lowpass is not None and share > FILTERED_LOOKS_RAW:
+        warnings.warn(
+            f"{rec.source}: {rec.column}: stated as low-passed ({rec.lowpass.describe()}), but "
+            f"{share:.1e} of its variance lies above {above:g} Hz: it looks raw. If it is, "
+            "give it as contact_force without the lowpass_* fields",
+            UserWarning,
+            stacklevel=3,
+        )

@@ -26,6 +26,7 @@ from inverse.gn_dataset import gn_dataset
 from inverse.gn_parameters import GNParameters
 from inverse.gn_run import identify_gn
 from inverse.io import write_dataset_atomic
+from inverse.misfit import chi2_limit_per_nu, misfit_warnings
 from inverse.mpi_evaluator import ForwardFactory
 from inverse.record_observation import RecordObservation
 from inverse.reference import load_reference, read_record
@@ -49,6 +50,7 @@ __all__ = [
     "gn_run_config",
     "portable_spec",
     "record_noise_std",
+    "record_operator",
     "run_gn",
     "write_gn_result",
 ]
@@ -116,6 +118,22 @@ def record_noise_std(header: RecordHeader, given: float | None) -> float:
         return float(given)
     stated = header.noise_std
     return DEFAULT_FORCE_STD_N if stated is None else stated
+
+
+def record_operator(model_filter, ref) -> tuple:
+    """(noise filter, further filter of the simulated force or None) of a record: the raw
+    noise goes through what the comparison applies — the model's filter ``model_filter(signal,
+    dt)``, and for a record filtered by another filter that filter too, which the simulated
+    force then also gets (:mod:`inverse.record_filter`)."""
+    further = ref.simulated_filter
+    if further is None:
+        return model_filter, None
+    return (lambda s, dt: further.apply(model_filter(s, dt), dt)), further.apply
+
+
+def _cutoffs(ref) -> tuple[float, ...]:
+    """The record's own cutoff (Hz) when it is filtered, else none."""
+    return () if ref.record_filter is None else (ref.record_filter.cutoff_hz,)
 
 
 def check_records_agree(records: list[tuple[str, float, str | None]]) -> None:
@@ -199,8 +217,9 @@ def build_gn(
         rec_grid = grid if key == "force" else speed_grid(setup, v)
         ref = load_reference(
             rec.path, rec_grid, sector, v, speed_kmh=rec.speed_kmh,
-            x_at_t0=time_grid(case).x_start, record=raw,
+            x_at_t0=time_grid(case).x_start, record=raw, cutoff_hz=sim.filter_cutoff_hz,
         )  # fmt: skip
+        noise_filter, simulated = record_operator(filt, ref)
         ch, ch_std = header.contact_height_on(rec_grid)
         obs = RecordObservation(
             Path(rec.path).name,
@@ -211,13 +230,16 @@ def build_gn(
             ref.speed,
             sim.time_step,
             record_noise_std(header, rec.std if rec.std is not None else force_std),
-            filt,
-            cutoff_hz=sim.filter_cutoff_hz,
+            noise_filter,
+            cutoff_hz=min((sim.filter_cutoff_hz, *_cutoffs(ref))),
             contact_height=ch,
             contact_height_std=ch_std,
             estimate=estimate_nuisances,
             key=key,
             height_key=height_key(v, case_kmh),
+            noise_dt=None if abs(ref.record_dt - sim.time_step) <= 1e-9 * sim.time_step
+            else ref.record_dt,
+            simulated_filter=simulated,
         )  # fmt: skip
         check_spans_covered(rec.path, obs.blocks[0].x, spans, case.mast_x)
         observations.append(obs)
@@ -314,6 +336,16 @@ def write_gn_result(
     from common.version import software_version
 
     ds = gn_dataset(result, gn.problem, truth=gn.truth)
+    limit = chi2_limit_per_nu(result.fit.nu)
+    ds["chi2_per_nu_limit"] = (
+        "block", limit, {"units": "1", "long_name": "99.9 % quantile of chi2/nu under noise alone"},
+    )  # fmt: skip
+    ds["misfit"] = (
+        "block", (result.fit.chi2_per_nu > limit).astype(np.int8),
+        {"units": "1", "long_name": "chi2/nu above its 99.9 % quantile (1 = misfit)"},
+    )  # fmt: skip
+    for line in misfit_warnings(result.block_names, result.fit.chi2, result.fit.nu):
+        warnings.warn(f"identify: {line}", UserWarning, stacklevel=2)
     ds.attrs.update(
         Conventions="CF-1.8", catenary_kind="identify-gn", algorithm="GN",
         case=gn.layout.case_name, software_version=software_version(), run_key=key,

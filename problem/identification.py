@@ -101,7 +101,7 @@ def build_problem(spec: IdentificationSpec | dict) -> Problem:
         warnings.warn(why, UserWarning, stacklevel=2)
     ref = load_reference(
         rec.path, grid, sector, sim.speed_kmh, speed_kmh=rec.speed_kmh,
-        x_at_t0=time_grid(c).x_start,
+        x_at_t0=time_grid(c).x_start, cutoff_hz=sim.filter_cutoff_hz,
     )  # fmt: skip
     factory = ForwardFactory(
         "problem.forward:make_forward",

@@ -41,6 +41,12 @@ def parse_range(text: str | None, option: str = "--spans") -> tuple[int, int] | 
 
 
 def _label(ds: xr.Dataset, setup: ForwardSetup, **attrs) -> xr.Dataset:
+    if "contact_force_filtered" in ds:  # the filter, as a record states it (inverse.reference)
+        ds.contact_force_filtered.attrs.update(
+            lowpass_hz=float(setup.case.simulation.filter_cutoff_hz),
+            lowpass_kind="butterworth-zero-phase",
+            lowpass_order=4,
+        )
     ds.attrs.update(
         catenary_kind="run",
         case=setup.case.name,

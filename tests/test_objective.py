@@ -38,11 +38,15 @@ def test_windows():
     assert span_window(mast_x, 1, (20.0, 165.0)).x0 == 20.0
 
 
+FILTERED = {"lowpass_hz": 20.0, "lowpass_kind": "butterworth-zero-phase", "lowpass_order": 4}
+
+
 def _nc(path, coord="x", units="N", speed_kmh=192.0, n=2001, length=200.0):
+    """A record of a linear force, stated as filtered by the model's filter (compared as is)."""
     s = np.linspace(0, length if coord == "x" else length / V, n)
     x = s if coord == "x" else s * V
     ds = xr.Dataset(
-        {"contact_force": (coord, 100 + 0.5 * x, {"units": units})},
+        {"contact_force": (coord, 100 + 0.5 * x, {"units": units, **FILTERED})},
         coords={coord: (coord, s, {"units": "m" if coord == "x" else "s"})},
     )
     if speed_kmh is not None:
@@ -66,12 +70,13 @@ def test_csv(tmp_path):
     p = tmp_path / "r.csv"
     t = np.linspace(0, 4.0, 401)
     rows = "\n".join(f"{a},{120 + 2 * a}" for a in t)
-    p.write_text(f"# speed_kmh = 192.2\n# units = N\ntime,contact_force\n{rows}\n")
+    stated = "".join(f"# {k} = {v}\n" for k, v in FILTERED.items())
+    p.write_text(f"# speed_kmh = 192.2\n# units = N\n{stated}time,contact_force\n{rows}\n")
     grid = np.linspace(10.0, 200.0, 50)
     ref = load_reference(p, grid, (10.0, 200.0), 192.0, x_at_t0=0.0)
     np.testing.assert_allclose(ref.force, 120 + 2 * grid / (192.2 / 3.6), rtol=1e-9)
     q = tmp_path / "q.csv"  # no speed in the file: from the command line
-    q.write_text(f"time,contact_force\n{rows}\n")
+    q.write_text(f"{stated}time,contact_force\n{rows}\n")
     assert load_reference(q, grid, (10.0, 200.0), 192.0, speed_kmh=192.0).speed == V
     with pytest.raises(UserError, match="needs a speed"):
         load_reference(q, grid, (10.0, 200.0), 192.0)
@@ -111,3 +116,62 @@ def test_csv_bad_cell_names_line_and_column(tmp_path, row, message):
     p.write_text(f"# speed_kmh = 192\nx,contact_force\n0.0,140\n{row}\n2.0,141\n")
     with pytest.raises(UserError, match=message):
         read_record(p)
+
+
+def test_a_record_states_its_filter_in_full_or_is_refused(tmp_path):
+    grid = np.arange(20.0, 180.0, 0.5)
+    sec = (20.0, 180.0)
+    rows = "\n".join(f"{a},{140 + np.sin(a)}" for a in np.linspace(0, 200, 2001))
+    cases = [
+        ("# lowpass_hz = 20\n", r"p\.csv: contact_force: .*missing lowpass_kind, lowpass_order"),
+        (
+            "# lowpass_hz = 20\n# lowpass_kind = chebyshev\n# lowpass_order = 4\n",
+            r"p\.csv: contact_force: lowpass_kind 'chebyshev' is a filter the tool cannot "
+            r"reproduce .*give the raw force",
+        ),
+        (
+            "# lowpass_hz = 20\n# lowpass_kind = butterworth-zero-phase\n# lowpass_order = 2.5\n",
+            r"lowpass_order must be an integer in 1\.\.12",
+        ),
+    ]
+    p = tmp_path / "p.csv"
+    for stated, message in cases:
+        p.write_text(f"# speed_kmh = 192\n{stated}x,contact_force\n{rows}\n")
+        with pytest.raises(UserError, match=message):
+            load_reference(p, grid, sec, 192.0)
+    p.write_text(f"# speed_kmh = 192\nx,contact_force_filtered\n{rows}\n")
+    with pytest.raises(UserError, match=r"contact_force_filtered: filtered by an unknown filter"):
+        load_reference(p, grid, sec, 192.0)
+    q = tmp_path / "q.nc"
+    x = np.linspace(0, 200, 2001)
+    xr.Dataset(
+        {"contact_force_filtered": ("x", 140 + np.sin(x), {"units": "N"})}, coords={"x": x}
+    ).to_netcdf(q)
+    with pytest.raises(UserError, match=r"q\.nc: contact_force_filtered: .*unknown filter.*raw"):
+        load_reference(q, grid, sec, 192.0)
+    uneven = tmp_path / "uneven.csv"
+    xs = np.linspace(0, 200, 2001)
+    xs[1000] += 0.05
+    body = "\n".join(f"{a!r},140" for a in xs)
+    uneven.write_text(f"# speed_kmh = 192\nx,contact_force\n{body}\n")
+    with pytest.raises(UserError, match=r"uneven\.csv: x: samples must be uniform"):
+        load_reference(uneven, grid, sec, 192.0)
+
+
+def test_a_raw_record_is_filtered_at_its_own_rate_then_put_on_the_grid():
+    """A 5 Hz tone plus a 200 Hz tone sampled at 1 kHz: the 20 Hz filter removes the 200 Hz
+    tone before the record is put on a 2 kHz grid (no interpolation of the raw signal)."""
+    import tempfile
+    from pathlib import Path
+
+    t = np.arange(0, 4.0, 1e-3)
+    f = 140 + 10 * np.sin(2 * np.pi * 5 * t) + 30 * np.sin(2 * np.pi * 200 * t)
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / "r.csv"
+        rows = "\n".join(f"{a!r},{b!r}" for a, b in zip(t, f, strict=True))
+        p.write_text(f"# speed_kmh = 192\ntime,contact_force\n{rows}\n")
+        grid = np.arange(0.5, 3.5, 5e-4) * V
+        ref = load_reference(p, grid, (grid[0], grid[-1]), 192.0)
+    expect = 140 + 10 * np.sin(2 * np.pi * 5 * grid / V)  # the 20 Hz filter passes 5 Hz
+    assert ref.form == "raw" and ref.record_dt == pytest.approx(1e-3)
+    assert np.max(np.abs(ref.force - expect)) < 0.02  # 200 Hz gone (30 N -> < 0.02 N)

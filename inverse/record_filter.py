@@ -58,8 +58,9 @@ class RecordFilter:
     order: int
 
     def apply(self, signal: np.ndarray, dt: float) -> np.ndarray:
-        """The filtered ``signal`` (samples every ``dt`` s)."""
-        from scipy.signal import butter, sosfilt, sosfiltfilt
+        """The filtered ``signal`` (samples every ``dt`` s); a causal filter starts in its steady
+        state for the first sample (as if it had run on that value before the record)."""
+        from scipy.signal import butter, sosfilt, sosfilt_zi, sosfiltfilt
 
         fs = 1.0 / float(dt)
         if not 0.0 < self.cutoff_hz < 0.5 * fs:
@@ -69,7 +70,10 @@ class RecordFilter:
             )
         sos = butter(self.order, self.cutoff_hz, btype="low", fs=fs, output="sos")
         x = np.asarray(signal, dtype=float)
-        return sosfiltfilt(sos, x) if self.kind == "butterworth-zero-phase" else sosfilt(sos, x)
+        if self.kind == "butterworth-zero-phase":
+            return sosfiltfilt(sos, x)
+        # a real-time filter ran before the first sample: start it at rest at that value
+        return sosfilt(sos, x, zi=sosfilt_zi(sos) * x[0])[0]
 
     def same_as(self, other: RecordFilter) -> bool:
         """Whether both are one filter (kind, order, cutoff within 1e-9 Hz)."""

@@ -97,7 +97,12 @@ def test_every_form_fits_at_the_truth_and_gives_the_same_estimate(forms):
         assert abs(chi2n[form] / chi2n["nc_filtered"] - 1.0) < 0.1, (form, chi2n)
         shift = np.abs(est[form] - est["nc_filtered"]) / std[form]
         print(form, "max shift / sigma", shift.max(), "mean sigma (mm)", 1e3 * std[form].mean())
-        assert shift.max() < 1.0, (form, shift.max())
+        if form != "csv_causal_1khz":  # one operator, one noise realisation: one estimate
+            assert shift.max() < 0.5, (form, shift.max())  # measured 0.39 at 1 kHz
+    # the causal record is seen through another operator (its filter after the model's):
+    # another estimator from the same data; measured 1.00 of its std at the worst dropper
+    shift = np.abs(est["csv_causal_1khz"] - est["nc_filtered"]) / std["csv_causal_1khz"]
+    assert shift.max() < 1.5, shift
     # the netCDF and CSV forms of the raw force at the model's step are one record
     np.testing.assert_allclose(observed["nc_raw"], observed["nc_filtered"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(observed["csv_raw"], observed["nc_filtered"], rtol=0, atol=1e-9)
@@ -130,3 +135,24 @@ def test_a_filtered_force_in_the_raw_column_warns(forms):
     with pytest.warns(UserWarning, match="read as the raw force, .* looks low-passed already"):
         load_reference(d / "filtered-as-raw.csv", ds.x.values, tuple(ds.attrs["analysis_sector_m"]),
                        192.0)  # fmt: skip
+
+
+def test_the_bo_algorithms_compare_a_raw_record_through_the_model_filter(forms):
+    from problem.identification import build_problem
+    from problem.spec import ForwardSpec, IdentificationSpec, Observation
+
+    _, cache, files = forms
+    fwd = ForwardSpec("ca220-small", f_max=FE_F_MAX_HZ, cache_dir=str(cache))
+    refs = {}
+    for form in ("nc_filtered", "csv_raw", "csv_causal_1khz"):
+        spec = IdentificationSpec(fwd, (Observation("force", str(files[form])),), "A4", (3, 3))
+        refs[form] = build_problem(spec.to_dict()).reference
+    a, b = refs["nc_filtered"], refs["csv_raw"]
+    inside = np.isfinite(a.force)
+    np.testing.assert_allclose(b.force[inside], a.force[inside], rtol=0, atol=1e-9)
+    assert a.simulated_filter is None and b.simulated_filter is None and b.form == "raw"
+    # a record after another filter: the simulated force goes through that filter as well
+    c = refs["csv_causal_1khz"]
+    assert c.form == "filtered" and c.simulated_filter.kind == "butterworth-causal"
+    # a constant passes a low-pass unchanged (the causal filter starts in its steady state)
+    np.testing.assert_allclose(c.simulated(np.full(a.force.size, 140.0)), 140.0, rtol=1e-12)

@@ -27,7 +27,11 @@ def add_parser(sub) -> None:
     s.add_argument("--algorithm", required=True, help=", ".join((*ALGORITHMS, "GN")))
     s.add_argument("--survey", default=None, help="GN: survey file (CSV/netCDF: x,wire,...)")
     s.add_argument("--survey-std", type=float, default=None, help="GN: m, survey std default")
-    s.add_argument("--force-std", type=float, default=None, help="GN: N, raw force noise std")
+    s.add_argument(
+        "--force-std", type=float, default=None,
+        help="GN: N, std of the raw noise per sample of the record (white up to its Nyquist "
+        "frequency), whether the record holds the raw or a filtered force (docs/records.md)",
+    )  # fmt: skip
     s.add_argument("--window", default=None, help="GN: spans per window, or 'all'")
     s.add_argument("--out", required=True, help="output netCDF file")
     s.add_argument(

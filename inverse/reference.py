@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import UserError
+from inverse.nuisance import check_speed_variation
 from inverse.record_filter import (
     FIELDS,
     RecordFilter,
@@ -74,6 +75,7 @@ class RawRecord:
     speed: float | None  # m/s
     lowpass: RecordFilter | None = None  # the filter the force went through; None = raw
     column: str = "contact_force"  # the variable or column the force came from
+    time: np.ndarray | None = None  # (n,) s, when the record has time beside x
 
     @property
     def form(self) -> str:
@@ -131,16 +133,29 @@ class Reference:
 
 
 def _speed_from_attr(src: str, name: str, value, units: str | None) -> float:
+    """The record's speed (m/s) from an attribute or a speed variable; a speed variable whose
+    values differ by more than :data:`SPEED_TOLERANCE_KMH` is a UserError (the model runs at
+    one speed)."""
     try:
-        v = float(np.asarray(value).ravel()[0])
+        values = np.asarray(value, dtype=float).ravel()
+        v = float(values[0])
     except (TypeError, ValueError, IndexError):
         raise UserError(f"{src}: {name}: speed must be a number, got {value!r}") from None
     u = (units or "").strip().lower().replace(" ", "")
     if name.endswith("_kmh") or u in ("km/h", "kmh", "km h-1", "kmh-1", "km.h-1"):
-        return v / 3.6
-    if u in ("", "m/s", "ms-1", "m.s-1", "ms^-1"):
-        return v
-    raise UserError(f"{src}: {name}: units must be 'm/s' or 'km/h', got {units!r}")
+        scale = 1 / 3.6
+    elif u in ("", "m/s", "ms-1", "m.s-1", "ms^-1"):
+        scale = 1.0
+    else:
+        raise UserError(f"{src}: {name}: units must be 'm/s' or 'km/h', got {units!r}")
+    lo, hi = 3.6 * scale * float(np.nanmin(values)), 3.6 * scale * float(np.nanmax(values))
+    if hi - lo > SPEED_TOLERANCE_KMH:
+        raise UserError(
+            f"{src}: {name}: the speed varies from {lo:.2f} to {hi:.2f} km/h; the model runs at "
+            f"one speed (allowed spread {SPEED_TOLERANCE_KMH} km/h): cut the record to a stretch "
+            "at constant speed"
+        )
+    return v * scale
 
 
 def _check_units(src: str, field: str, units: str | None) -> None:
@@ -197,7 +212,10 @@ def _read_netcdf(path: Path) -> RawRecord:
                 src, "speed", ds["speed"].values, ds["speed"].attrs.get("units")
             )
         force = np.asarray(da.values, dtype=float)
-        return RawRecord(src, coord, values, force, speed, lowpass, var)
+        time = None
+        if coord == "x" and "time" in ds.variables and ds["time"].dims == (dim,):
+            time = np.asarray(ds["time"].values, dtype=float)
+        return RawRecord(src, coord, values, force, speed, lowpass, var, time)
 
 
 def _variable_filter(src: str, var: str, da) -> RecordFilter | None:
@@ -298,18 +316,24 @@ def _read_csv(path: Path, speed_kmh_cli: float | None) -> RawRecord:
         speed = _speed_from_attr(src, "speed", meta["speed"], "m/s")
     elif speed_kmh_cli is not None:
         speed = speed_kmh_cli / 3.6
+    time = data[:, lower.index("time")] if coord == "x" and "time" in lower else None
     return RawRecord(
         src, coord, data[:, lower.index(coord)], data[:, lower.index(column)], speed, lowpass,
-        column,
+        column, time,
     )  # fmt: skip
 
 
 def read_record(path: str | os.PathLike, speed_kmh: float | None = None) -> RawRecord:
-    """Read a reference record (netCDF ``.nc`` or ``.csv``); ``speed_kmh`` if the file has none."""
+    """Read a reference record (netCDF ``.nc`` or ``.csv``); ``speed_kmh`` if the file has none.
+
+    A record with both a position and a time column has its speed checked from them
+    (:func:`inverse.nuisance.check_speed_variation`, over the whole record)."""
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: reference file not found")
     rec = _read_csv(path, speed_kmh) if path.suffix.lower() == ".csv" else _read_netcdf(path)
+    if rec.time is not None and rec.coord == "x":
+        check_speed_variation(rec.source, rec.time, rec.values, (rec.values[0], rec.values[-1]))
     if rec.speed is None and speed_kmh is not None:
         rec = dataclasses.replace(rec, speed=speed_kmh / 3.6)
     if rec.values.size < 2 or np.any(np.diff(rec.values) <= 0):

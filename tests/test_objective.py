@@ -175,3 +175,28 @@ def test_a_raw_record_is_filtered_at_its_own_rate_then_put_on_the_grid():
     expect = 140 + 10 * np.sin(2 * np.pi * 5 * grid / V)  # the 20 Hz filter passes 5 Hz
     assert ref.form == "raw" and ref.record_dt == pytest.approx(1e-3)
     assert np.max(np.abs(ref.force - expect)) < 0.02  # 200 Hz gone (30 N -> < 0.02 N)
+
+
+def test_a_record_at_varying_speed_is_refused(tmp_path):
+    grid = np.arange(20.0, 180.0, 0.5)
+    sec = (20.0, 180.0)
+    x = np.linspace(0, 200, 2001)
+    p = tmp_path / "v.nc"
+    speed = np.linspace(185.0, 199.0, x.size)  # km/h, a ramp of +-3.6 %
+    xr.Dataset(
+        {
+            "contact_force": ("x", 140 + np.sin(x), {"units": "N"}),
+            "speed": ("x", speed, {"units": "km/h"}),
+        },
+        coords={"x": x},
+    ).to_netcdf(p)
+    with pytest.raises(UserError, match=r"v\.nc: speed: the speed varies from 185\.00 to 199\.00"):
+        load_reference(p, grid, sec, 192.0)
+    # time beside x: the speed they imply, 192 km/h -> 180 km/h along the record
+    v = np.linspace(192.0, 180.0, x.size) / 3.6
+    t = np.concatenate([[0.0], np.cumsum(np.diff(x) / (0.5 * (v[1:] + v[:-1])))])
+    q = tmp_path / "tx.csv"
+    rows = "\n".join(f"{a!r},{b!r},140" for a, b in zip(t, x, strict=True))
+    q.write_text(f"# speed_kmh = 192\ntime,x,contact_force\n{rows}\n")
+    with pytest.raises(UserError, match=r"tx\.csv: speed: varies by 4\.3 % .* one speed"):
+        load_reference(q, grid, sec, 192.0)

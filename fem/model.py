@@ -241,24 +241,40 @@ def discretize(case: Case, element_size: float | None = None) -> Model:
     )
 
 
+def wire_path(model: Model, u: np.ndarray, wire: int) -> tuple[np.ndarray, ...]:
+    """Per node of ``wire`` (mesh order, x increasing) in the displacement ``u``.
+
+    Returns x (m), 3-D chord length to the next node (m, 0 at the last node), reference
+    height (m), vertical displacement uz (m) and its slope beta (-), 0 at fixed DOFs.
+    """
+    nodes = np.asarray(model.mesh.wire_nodes[wire])
+    xyz = model.mesh.xyz[nodes]
+    h = np.append(np.linalg.norm(np.diff(xyz, axis=0), axis=1), 0.0)
+    a, b = model.dof[nodes, UZ], model.dof[nodes, BETA]
+    uz = np.where(a >= 0, u[np.maximum(a, 0)], 0.0)
+    beta = np.where(b >= 0, u[np.maximum(b, 0)], 0.0)
+    return xyz[:, 0], h, xyz[:, 2], uz, beta
+
+
+def hermite_height(
+    node_x: np.ndarray,
+    node_h: np.ndarray,
+    zref: np.ndarray,
+    uz: np.ndarray,
+    beta: np.ndarray,
+    x: float,
+) -> float:
+    """Height (m) of a wire at x (m) from its node arrays (:func:`wire_path`): the reference
+    line linear between nodes plus the displacement, cubic Hermite on the 3-D chord length."""
+    k = int(np.clip(np.searchsorted(node_x, x, side="right") - 1, 0, len(node_x) - 2))
+    xi = (x - node_x[k]) / (node_x[k + 1] - node_x[k])
+    N = hermite_weights(xi, node_h[k])
+    v = np.array([uz[k], beta[k], uz[k + 1], beta[k + 1]])
+    return float((1 - xi) * zref[k] + xi * zref[k + 1] + N @ v)
+
+
 def wire_height_at(model: Model, u: np.ndarray, wire: int, x: np.ndarray) -> np.ndarray:
-    """Height (m) of ``wire`` at track positions x (m): cubic Hermite on the beam elements."""
-    nodes = model.mesh.wire_nodes[wire]
-    X = model.mesh.xyz[nodes]
-    x = np.atleast_1d(np.asarray(x, float))
-    k = np.clip(np.searchsorted(X[:, 0], x, side="right") - 1, 0, len(nodes) - 2)
-    a, b = nodes[k], nodes[k + 1]
-    h = X[k + 1, 0] - X[k, 0]
-    s = (x - X[k, 0]) / h
-
-    def val(node, comp):
-        d = model.dof[node, comp]
-        return np.where(d >= 0, u[np.maximum(d, 0)], 0.0)
-
-    za = X[k, 2] + val(a, UZ)
-    zb = X[k + 1, 2] + val(b, UZ)
-    # slope DOFs are dw/ds of the displacement; the reference line adds its own slope
-    ref = (X[k + 1, 2] - X[k, 2]) / h
-    ta, tb = val(a, BETA) + ref, val(b, BETA) + ref
-    N = hermite_weights(s, h)
-    return N[0] * za + N[1] * ta + N[2] * zb + N[3] * tb
+    """(n,) height (m) of ``wire`` at track positions x (m) in ``u`` (:func:`hermite_height`,
+    the forward's static wire height)."""
+    path = wire_path(model, u, wire)
+    return np.array([hermite_height(*path, xk) for xk in np.atleast_1d(np.asarray(x, float))])

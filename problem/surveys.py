@@ -2,8 +2,9 @@
 
 The static counterpart of a survey trolley or an optical measuring car: ``survey_values`` gives,
 for each ``(x, wire, quantity)`` point, the height (z, m) or lateral position (y, m) of the wire
-at x in the as-built static equilibrium (cubic Hermite interpolation of the height on the beam
-elements; linear for the lateral position, which the dynamics do not read).
+at x in the as-built static equilibrium (the height as the forward reads it,
+:func:`fem.model.hermite_height`; linear for the lateral position, which the dynamics do not
+read).
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Survey files: CSV and netCDF reading, defaults, and errors naming line and column."""
+"""Survey files: CSV and netCDF reading, defaults, and errors naming line and column; survey
+heights read as the forward reads them."""
 
 from __future__ import annotations
 
@@ -146,3 +147,21 @@ def test_survey_plans():
     b = noisy_survey("s", pts, np.full(len(pts), 5.3), 2e-3, seed=4)
     np.testing.assert_array_equal(a.value, b.value)
     assert 0 < np.abs(a.value - 5.3).max() < 0.01 and a.std.tolist() == [2e-3] * len(pts)
+
+
+def test_survey_height_is_the_forwards_static_height(small):
+    """The surveys read the contact-wire height the forward reads (3-D chord Hermite), to the
+    bit, at nodes and between them."""
+    from mpi4py import MPI
+
+    from fem.dynamics import path_geometry
+    from fem.static import solve_static
+    from problem.surveys import survey_values
+
+    model, design = small
+    state = solve_static(model, design, None, MPI.COMM_SELF)
+    geo = path_geometry(model, state)
+    x = np.linspace(model.case.mast_x[0], model.case.mast_x[-1], 37)
+    for w, wire in ((0, "contact1"), (1, "contact2")):
+        got = survey_values(model, state, [(xk, wire, "height") for xk in x])
+        np.testing.assert_array_equal(got, [geo.static_height(w, xk) for xk in x])

@@ -17,8 +17,9 @@ Two file formats:
 
 The fingerprint is the sha256 of the discretisation, the mode request and the static state.
 A cache file whose fingerprint, header, size or checksum does not match (stale, truncated,
-corrupt) is rebuilt, never used. A cache file of format 1 (``modes-<fingerprint>.nc``) is
-converted to format 2 once, with a warning, and left in place. Only rank 0 writes, atomically.
+corrupt) is rebuilt, never used. A cache file of format 1 (``modes-<fingerprint>.nc``, no longer
+written) where format 2 is absent stops the run with a one-line error saying to delete it so
+that the basis is rebuilt. Only rank 0 writes, atomically.
 """
 
 from __future__ import annotations
@@ -26,7 +27,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import warnings
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 
@@ -41,7 +41,6 @@ __all__ = [
     "cached_rows32",
     "compute_modal_basis",
     "derived_path",
-    "legacy_cache_path",
     "load_basis",
     "load_cached_basis",
     "save_basis",
@@ -179,8 +178,8 @@ def shapes_path(meta_path: str | os.PathLike) -> Path:
     return meta_path.with_name(meta_path.name.removesuffix(".nc") + ".shapes.npy")
 
 
-def legacy_cache_path(cache_dir: str | os.PathLike, fingerprint: str) -> Path:
-    """Cache file of format 1 (one netCDF file, read whole): converted on first use."""
+def _format1_cache_path(cache_dir: str | os.PathLike, fingerprint: str) -> Path:
+    """Cache file of format 1 (one netCDF file), no longer written nor read."""
     return Path(cache_dir) / f"modes-{fingerprint}.nc"
 
 
@@ -327,29 +326,18 @@ def load_basis(path: str | os.PathLike, fingerprint: str | None = None) -> Modal
     return ModalBasis(freq, dof, shapes, str(attrs["fingerprint"]), info)
 
 
-def _open_cache(cache_dir, fp: str, verify: str) -> tuple[ModalBasis | None, str]:
-    """The cached basis of ``fp`` and ``"ok"`` (converting a format-1 file first), or None
-    and why not. Rank 0 only."""
+def _open_cache(cache_dir, fp: str, verify: str) -> tuple[ModalBasis | None, str, str | None]:
+    """The cached basis of ``fp`` and ``"ok"``, or None and why not; third, the error every
+    rank raises (a format-1 file in place of format 2), else None. Rank 0 only."""
     meta = cache_path(cache_dir, fp)
     try:
-        return load_cached_basis(cache_dir, fp, verify=verify), "ok"
+        return load_cached_basis(cache_dir, fp, verify=verify), "ok", None
     except ValueError as exc:
         reason = str(exc) if meta.exists() else "absent"
-    legacy = legacy_cache_path(cache_dir, fp)
-    if reason == "absent" and legacy.exists():
-        try:
-            old = load_basis(legacy, fp)
-        except ValueError as exc:
-            return None, f"format-1 file unusable ({exc})"
-        save_cached_basis(old, cache_dir)
-        del old
-        warnings.warn(
-            f"{legacy}: basis cache format 1 converted to {CACHE_FORMAT} ({meta.name}); "
-            "the old file is left for older versions and may be deleted",
-            stacklevel=3,
-        )
-        return load_cached_basis(cache_dir, fp, verify="header"), "ok"
-    return None, reason
+    old = _format1_cache_path(cache_dir, fp)
+    if reason == "absent" and old.exists():
+        return None, reason, f"{old}: basis cache of format 1, no longer read: delete it to rebuild"
+    return None, reason, None
 
 
 def compute_modal_basis(
@@ -391,8 +379,11 @@ def compute_modal_basis(
     rank = comm.Get_rank()
     rebuild_reason = "no cache"
     if cache_dir is not None:
-        basis, status = _open_cache(cache_dir, fp, verify) if rank == 0 else (None, None)
-        status = comm.bcast(status, root=0)
+        opened = _open_cache(cache_dir, fp, verify) if rank == 0 else (None, None, None)
+        basis = opened[0]
+        status, error = comm.bcast(opened[1:], root=0)
+        if error is not None:
+            raise UserError(error)
         if status == "ok":
             # rank 0 verified the files; the others check header and size and map them
             if rank != 0:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -11,6 +10,7 @@ import pytest
 import scipy.sparse.linalg as spla
 from mpi4py import MPI
 
+from common.errors import UserError
 from fem import modal_basis as mb
 from fem.assembly import linearised_operators
 from fem.static import solve_static, zero_deviations
@@ -214,24 +214,28 @@ def test_ranks_take_one_decision_when_a_rank_cannot_open_the_cache(
 
 
 @pytest.mark.mpi
-def test_format_1_cache_is_converted_not_misread(nominal, shared_dir):
-    """A cache file of the old format is converted once (same fingerprint, same numbers)."""
+def test_format_1_cache_file_is_an_error_saying_to_rebuild(nominal, shared_dir):
+    """A cache file of the old format (no longer read) stops every rank with one line; once
+    deleted, the basis is solved and cached in format 2."""
     model, _, static = nominal
     comm = MPI.COMM_WORLD
     a = mb.compute_modal_basis(model, static, MPI.COMM_SELF, n_modes=25)  # no cache
+    old = os.path.join(shared_dir, f"modes-{a.fingerprint}.nc")
     if comm.Get_rank() == 0:
-        mb.save_basis(a, mb.legacy_cache_path(shared_dir, a.fingerprint))
+        mb.save_basis(a, old)
     comm.Barrier()
     n0 = mb.solve_count()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        b = mb.compute_modal_basis(model, static, comm, n_modes=25, cache_dir=shared_dir)
-    if comm.Get_rank() == 0:  # rank 0 converts and says so
-        assert any("format 1 converted" in str(w.message) for w in caught)
-    assert mb.solve_count() == n0 and b.info["source"] == "cache"
-    assert b.info["format"] == mb.CACHE_FORMAT
-    np.testing.assert_array_equal(b.shapes, a.shapes)
-    np.testing.assert_array_equal(b.frequency_hz, a.frequency_hz)
+    with pytest.raises(UserError, match=r"modes-.*\.nc: basis cache of format 1, no longer read: "
+                       r"delete it to rebuild$") as err:  # fmt: skip
+        mb.compute_modal_basis(model, static, comm, n_modes=25, cache_dir=shared_dir)
+    assert "\n" not in str(err.value) and mb.solve_count() == n0
+    comm.Barrier()
+    if comm.Get_rank() == 0:
+        os.remove(old)
+    comm.Barrier()
+    b = mb.compute_modal_basis(model, static, comm, n_modes=25, cache_dir=shared_dir)
+    assert mb.solve_count() == n0 + 1 and b.info["format"] == mb.CACHE_FORMAT
+    np.testing.assert_allclose(b.frequency_hz, a.frequency_hz, rtol=1e-8)
 
 
 def test_float32_rows_cached_beside_the_basis(nominal, tmp_path):

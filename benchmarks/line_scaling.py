@@ -8,7 +8,7 @@ split (modal basis, identification, I/O); and the projection to a 100 km line on
 
 Each section is ``ca220-small`` with its own seeded as-built droppers (spans 3-4, 32
 parameters), a force record and a survey at masts and mid-span (2 mm), identified by GN
-(force + survey, one window, a small iteration budget) through :func:`flows.line_run.run_line`
+(force + survey, one window, a small iteration budget) through :func:`problem.line.run.run_line`
 (what ``catenary line`` runs; the Prefect flow ``identify-line`` runs the same orchestration
 with subflows). Every section gets its own empty basis cache, as on a real line whose sections
 all differ: its modal basis is solved cold (492 modes < 20 Hz). The cost of a section is split
@@ -85,7 +85,7 @@ def timed_runner(costs: dict[str, SectionCost], t_origin: float):
     """A ``run_line`` section runner that records the cost split of every section."""
 
     def runner(name: str, spec: dict, config: dict, out: str) -> dict:
-        from flows.basis import collective_basis
+        from problem.basis import collective_basis
         from problem.gn import build_gn
         from problem.gn_windows import GNWindowRun
 
@@ -142,7 +142,7 @@ def write_manifest(path: Path, sections, max_iterations: int) -> None:
 
 
 def _run_manifest(manifest: Path, out: Path, concurrency: int) -> tuple[list, float, float]:
-    from flows.line_run import run_line
+    from problem.line.run import run_line
 
     costs: dict[str, SectionCost] = {}
     t0 = time.perf_counter()

@@ -116,7 +116,7 @@ deployments:
     parameters: {forward: *small_forward, out: out/deploy/run-small.nc}
     work_pool: {name: catenary-local, job_variables: {}}
 
-  # A line of sections (a TOML manifest, see flows/line.py): each section is a subflow run of
+  # A line of sections (a TOML manifest, see problem/line/manifest.py): each section is a subflow run of
   # identify; rerunning skips the sections whose inputs match a finished result.
   - name: identify-line
     entrypoint: flows/identify_line.py:identify_line_flow

@@ -19,7 +19,7 @@ window (``window-03``, ``window-03-04``, ...; ``static-window-03`` when a survey
 first) and ``joint-posterior`` (see :mod:`flows.identify_gn`).
 
 Every BO batch of a unit still goes across the MPI ranks bound by the entry point
-(:func:`flows.context.evaluator_ranks`). The flow's artifact is the Figure 8 table (global
+(:func:`problem.evaluator_ranks.evaluator_ranks`). The flow's artifact is the Figure 8 table (global
 ErrorFc after each unit) with the paths of the result files. Runs without a server (Prefect's
 ephemeral mode) or as a deployment.
 """
@@ -34,11 +34,11 @@ from prefect.artifacts import create_markdown_artifact
 from prefect.cache_policies import NO_CACHE
 
 from common.errors import UserError
-from flows.context import current_ranks, make_evaluator, run_collective
-from flows.progress import CountingEvaluator, Progress, progress_path, schedule_sizes
 from inverse.identify import IdentifyConfig, UnitRecord
 from inverse.schedules import build_schedule
+from problem.evaluator_ranks import current_ranks, make_evaluator, run_collective
 from problem.identification import Problem, build_problem, identify_problem
+from problem.progress import CountingEvaluator, Progress, progress_path, schedule_sizes
 from problem.spec import IdentificationSpec
 
 __all__ = ["identify_flow", "modal_basis", "prepare"]
@@ -56,7 +56,7 @@ def modal_basis(spec: dict) -> dict:
     collectively on the flow's MPI ranks under ``flows.run_mpi`` (the SLEPc spectrum slices
     spread over them), else in this process."""
     forward = IdentificationSpec.from_dict(spec).forward.to_dict()
-    info = run_collective("flows.basis:collective_basis", {"forward": forward})
+    info = run_collective("problem.basis:collective_basis", {"forward": forward})
     rows = "\n".join(f"| {k} | {v:.4g} |" if isinstance(v, float) else f"| {k} | {v} |"
                      for k, v in info.items())  # fmt: skip
     create_markdown_artifact(

@@ -21,7 +21,7 @@ from prefect import get_run_logger, task
 from prefect.artifacts import create_markdown_artifact
 from prefect.cache_policies import NO_CACHE
 
-from flows.context import make_evaluator
+from problem.evaluator_ranks import make_evaluator
 from problem.gn import GNSetup, build_gn
 from problem.gn_windows import GNStep, GNWindowRun
 

@@ -14,7 +14,7 @@ from prefect import flow
 from prefect.artifacts import create_markdown_artifact
 
 from flows.identify import identify_flow
-from flows.line_run import IN_PROCESS_COMPUTE, run_line
+from problem.line.run import IN_PROCESS_COMPUTE, run_line
 
 __all__ = ["deployment_runner", "identify_line_flow"]
 
@@ -57,7 +57,7 @@ def identify_line_flow(
     section_deployment: str | None = None,
     section_job_variables: dict | None = None,
 ) -> dict:
-    """Identify the sections of ``manifest`` (TOML, see :mod:`flows.line`) -> ``out``.
+    """Identify the sections of ``manifest`` (TOML, see :mod:`problem.line.manifest`) -> ``out``.
 
     max_concurrent : sections run at once. 1: one after the other in the flow's thread, so
         each section's batches and modal basis use the flow's MPI ranks; > 1: threads of this

@@ -1,6 +1,6 @@
 """MPI entry point: rank 0 runs a Prefect flow, the other ranks evaluate its batches (BO
 candidates, Jacobian columns) and join its collective steps (the modal basis's SLEPc solve:
-:mod:`flows.collective`).
+:mod:`problem.collective`).
 
 ::
 
@@ -81,8 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     from mpi4py import MPI
 
-    from flows.collective import release_ranks, serve_ranks
-    from flows.context import evaluator_ranks
+    from problem.collective import release_ranks, serve_ranks
+    from problem.evaluator_ranks import evaluator_ranks
 
     comm = MPI.COMM_WORLD
     if comm.Get_rank() != 0:

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from common.errors import UserError
-from flows.progress import Progress, format_duration, schedule_sizes
 from inverse.identify import SubproblemRecord
+from problem.progress import Progress, format_duration, schedule_sizes
 from tests.conftest import FAST_TOY_CONFIG as FAST
 from tests.conftest import FE_TINY_CONFIG, fe_spec
 
@@ -248,8 +248,8 @@ def test_run_mpi_command_line():
 
 def test_worker_side_modules_do_not_import_prefect_or_initialise_petsc():
     code = (
-        "import sys, flows, flows.run_mpi, flows.context, flows.progress, flows.slurm_submit, "
-        "flows.collective, flows.basis, "
+        "import sys, flows, flows.run_mpi, flows.slurm_submit, problem.evaluator_ranks, "
+        "problem.progress, problem.collective, problem.basis, problem.line.run, "
         "inverse.mpi_evaluator, problem.identification, problem.forward, problem.runs\n"
         "assert 'petsc4py.PETSc' not in sys.modules, 'PETSc initialised at import'\n"
         "from tests.support.toy_factory import toy_problem\n"

@@ -112,3 +112,16 @@ def test_no_world_communicator_in_library_code(pkg):
         uses = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Attribute)
                 and n.attr == "COMM_WORLD"]  # fmt: skip
         assert not uses, f"{f.relative_to(ROOT)}: MPI.COMM_WORLD at lines {uses}"
+
+
+# the commands a Prefect deployment's job runs: they start Prefect, they need not import it
+PREFECT_JOB_COMMANDS = {"flows.run_mpi", "flows.slurm_submit"}
+
+
+def test_flows_hold_prefect_only():
+    """Every module of ``flows`` imports Prefect (code without it lives in ``problem``)."""
+    for module, path in MODULES.items():
+        if not module.startswith("flows.") or module in PREFECT_JOB_COMMANDS:
+            continue
+        imported = {name.split(".")[0] for name in _imports(path, module)}
+        assert "prefect" in imported, f"{module} imports no Prefect: it belongs below flows"

@@ -1,4 +1,5 @@
-"""flows.line: the line manifest, section input hashes, the tiling of the line, the line dataset."""
+"""problem.line: the line manifest, section input hashes, the tiling of the line, the line
+dataset."""
 
 from __future__ import annotations
 
@@ -8,20 +9,15 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from flows.line import (
+from problem.line.dataset import SectionResult, line_dataset, section_result_from_dataset
+from problem.line.inputs import section_inputs_hash, sections_to_run
+from problem.line.manifest import LineManifestError, parse_line_manifest, section_config
+from problem.line.tiling import (
     ANCHOR,
     OVERLAP,
-    LineManifestError,
-    SectionResult,
     SectionSpans,
     identified_spans,
-    line_dataset,
-    parse_line_manifest,
-    section_config,
-    section_inputs_hash,
-    section_result_from_dataset,
     section_span_offsets,
-    sections_to_run,
     tile_line,
     tiling_table,
     unidentified_spans,

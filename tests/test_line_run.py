@@ -109,8 +109,8 @@ def test_line_of_three_sections_with_one_failure_and_a_rerun(fe_reference, tmp_p
 
 def test_a_survey_of_a_bo_section_is_a_one_line_error(tmp_path):
     from common.errors import UserError
-    from flows.line import parse_line_manifest
-    from flows.line_run import section_problem_spec
+    from problem.line.manifest import parse_line_manifest
+    from problem.line.run import section_problem_spec
 
     for f in ("r.nc", "s.csv"):
         (tmp_path / f).write_text("x")

@@ -8,10 +8,10 @@ from pathlib import Path
 
 from catenary.commands.common import add_case, add_modes, forward_spec, world
 from common.errors import UserError
-from flows.progress import Progress, progress_path, schedule_sizes
 from inverse.identify import IdentifyConfig
 from inverse.schedules import ALGORITHMS, build_schedule
 from problem.identification import build_problem, identify_problem
+from problem.progress import Progress, progress_path, schedule_sizes
 from problem.runs import parse_range
 from problem.setup import build_setup, shared_setup
 from problem.spec import IdentificationSpec, Observation
@@ -133,8 +133,8 @@ def run_identify(spec: IdentificationSpec, config: dict, out: str, comm, *, mpi=
             shared_setup(spec.forward)  # the flow's batches need the forward ready
             serve_forever(comm)
             return None
-        from flows.context import evaluator_ranks
         from flows.identify import identify_flow
+        from problem.evaluator_ranks import evaluator_ranks
 
         try:
             with evaluator_ranks(comm if comm.size > 1 else None):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from flows.line_run import direct_runner, run_line
+from problem.line.run import direct_runner, run_line
 
 
 def add_parser(sub) -> None:

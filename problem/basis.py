@@ -1,5 +1,6 @@
 """The modal basis of a forward spec, collectively on a communicator (worker ranks import this:
-no Prefect). Target of :func:`flows.context.run_collective` in the ``modal-basis`` task."""
+no Prefect). Target of :func:`problem.evaluator_ranks.run_collective` in the ``modal-basis``
+task."""
 
 from __future__ import annotations
 

@@ -2,8 +2,7 @@
 
 :class:`Progress` listens to :func:`inverse.identify.identify`: it receives every finished
 :class:`~inverse.identify.SubproblemRecord`, emits a line about it and a progress line, and
-rewrites a small progress file. The CLI and the Prefect flow use the same listener. No Prefect
-here.
+rewrites a small progress file. The CLI and the Prefect flow use the same listener.
 """
 
 from __future__ import annotations

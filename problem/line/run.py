@@ -2,12 +2,12 @@
 
 :func:`run_line` is the orchestration, without Prefect (``catenary line`` runs it directly):
 sections run concurrently up to a limit through a *section runner*; a section whose inputs
-(case, records, survey, algorithm, config: :func:`flows.line.section_inputs_hash`) match a
-finished result is skipped, not merely one whose output exists; one section's failure does not
-stop the others and is reported. :func:`flows.identify_line.identify_line_flow` is the Prefect
-flow on top: each section is its own subflow run of ``identify`` (``section-<name>``). The
-result is one line dataset (``line.nc``) with a ``parameter`` dimension over all sections, and
-a summary (tiling: which spans stay unidentified and why).
+(case, records, survey, algorithm, config: :func:`problem.line.inputs.section_inputs_hash`)
+match a finished result is skipped, not merely one whose output exists; one section's failure
+does not stop the others and is reported. :func:`flows.identify_line.identify_line_flow` is the
+Prefect flow on top: each section is its own subflow run of ``identify`` (``section-<name>``).
+The result is one line dataset (``line.nc``) with a ``parameter`` dimension over all sections,
+and a summary (tiling: which spans stay unidentified and why).
 """
 
 from __future__ import annotations
@@ -23,22 +23,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from common.errors import UserError
-from flows.context import evaluator_ranks
-from flows.line import (
-    LineManifest,
+from inverse.io import write_dataset_atomic
+from problem.evaluator_ranks import evaluator_ranks
+from problem.line.dataset import line_dataset, section_result_from_dataset
+from problem.line.inputs import section_inputs_hash
+from problem.line.manifest import LineManifest, SectionSpec, parse_line_manifest, section_config
+from problem.line.tiling import (
     SectionSpans,
-    SectionSpec,
     identified_spans,
-    line_dataset,
-    parse_line_manifest,
-    section_config,
-    section_inputs_hash,
-    section_result_from_dataset,
     section_span_offsets,
     tile_line,
     tiling_table,
 )
-from inverse.io import write_dataset_atomic
 from problem.spec import ForwardSpec, IdentificationSpec, Observation, default_cache_dir
 
 __all__ = ["LineRun", "direct_runner", "run_line", "section_problem_spec"]
@@ -133,7 +129,7 @@ def run_line(
     if max_concurrent == 1:  # in this thread: the sections use the bound MPI ranks
         status.update(one(s) for s in todo)
     else:  # threads see the caller's context (a Prefect flow run) but not the MPI ranks
-        # (flows.context): concurrent sections must not share them; each runs serially
+        # (problem.evaluator_ranks): concurrent sections must not share them; each runs serially
 
         def unbound(s: SectionSpec) -> tuple[str, str]:
             with evaluator_ranks(None):

@@ -4,7 +4,7 @@ The entry point (:mod:`flows.run_mpi`, the CLI's ``--mpi --flow``) owns the comm
 passes it in for the duration of a flow run with ``with evaluator_ranks(comm): ...``; inside,
 :func:`make_evaluator` gives an :class:`~inverse.mpi_evaluator.MPIEvaluator` on those ranks,
 outside (or with one rank) a serial evaluator. The binding is a context variable scoped to the
-``with`` block, not module state: nested or concurrent runs each see their own. No Prefect here.
+``with`` block, not module state: nested or concurrent runs each see their own.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ class EvaluatorRanks:
 
     comm: object
     unresponsive: set[int] = field(default_factory=set)
-    collective: bool = False  # ranks > 0 run flows.collective.serve_ranks (collective calls)
+    collective: bool = False  # ranks > 0 run problem.collective.serve_ranks (collective calls)
 
     @property
     def size(self) -> int:
@@ -46,7 +46,7 @@ _RANKS: ContextVar[EvaluatorRanks | None] = ContextVar("catenary_evaluator_ranks
 def evaluator_ranks(comm, collective: bool = False) -> Iterator[EvaluatorRanks | None]:
     """Bind ``comm`` (None = serial) as the flows' evaluator ranks inside the block.
 
-    collective : the ranks > 0 run :func:`flows.collective.serve_ranks`, so that
+    collective : the ranks > 0 run :func:`problem.collective.serve_ranks`, so that
         :func:`run_collective` calls them (else collective steps run on rank 0 alone).
     """
     ranks = None if comm is None else EvaluatorRanks(comm, collective=collective)
@@ -67,7 +67,7 @@ def run_collective(target: str, kwargs: dict | None = None):
     this process alone with ``comm=None``; returns this rank's (rank 0's) result."""
     ranks = _RANKS.get()
     if ranks is not None and ranks.collective and ranks.size > 1:
-        from flows.collective import call_collective
+        from problem.collective import call_collective
 
         return call_collective(ranks.comm, target, kwargs)
     from inverse.mpi_evaluator import load_target

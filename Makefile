@@ -46,13 +46,13 @@ test-mpi: setup
 	$(MPIRUN) $(BIN)/python -m pytest -q -m mpi -p no:cacheprovider --timeout=1800
 
 bench: setup  # the quick one; modes/simulate/scaling on the full case take minutes each
-	$(BIN)/python benchmarks/static.py
+	$(BIN)/python -m benchmarks.static
 
 bench-full: setup
-	$(BIN)/python benchmarks/static.py
-	$(BIN)/python benchmarks/modes.py --modes 1000 4000 12000 --ranks 1 2
-	$(BIN)/python benchmarks/simulate.py --real
-	$(BIN)/python benchmarks/scaling.py
+	$(BIN)/python -m benchmarks.static
+	$(BIN)/python -m benchmarks.modes --modes 1000 4000 12000 --ranks 1 2
+	$(BIN)/python -m benchmarks.simulate --real
+	$(BIN)/python -m benchmarks.scaling
 
 clean:
 	rm -rf $(VENV) .numba-cache out

@@ -21,7 +21,7 @@ cached basis (``CATENARY_CACHE_DIR`` or ~/.cache/catenary; computed there if mis
 without the static correction (kernel only), ``--repeat`` runs after a warm-up, best of them,
 and prints it against the bound.
 
-Usage: python benchmarks/bandwidth.py [--n-modes 12000] [--sizes-mib 1 1.7 16 256 2048]
+Usage: python -m benchmarks.bandwidth [--n-modes 12000] [--sizes-mib 1 1.7 16 256 2048]
        [--time-loop [--float64]]
 """
 

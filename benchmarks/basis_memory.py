@@ -5,9 +5,10 @@ float32 rows (as ``simulate`` does) and reads every stored value once; then it p
 resident set (RSS), its proportional set (PSS: shared pages divided among the processes
 mapping them) and the shared part, from ``/proc/self/smaps_rollup``.
 
-Usage (``--src`` selects the checkout whose ``fem`` is imported, for before/after)::
+Usage (for before/after, ``PYTHONPATH=DIR`` selects the checkout whose ``fem`` is imported; the
+line printed names it)::
 
-    mpirun -n 2 python benchmarks/basis_memory.py [--src DIR] [--case ca220] [--n-modes 12000]
+    mpirun -n 2 python -m benchmarks.basis_memory [--case ca220] [--n-modes 12000]
 """
 
 from __future__ import annotations
@@ -28,11 +29,9 @@ def smaps_mib() -> dict[str, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--src", default=str(Path(__file__).resolve().parents[1]))
     ap.add_argument("--case", default="ca220")
     ap.add_argument("--n-modes", type=int, default=12000)
     args = ap.parse_args()
-    sys.path.insert(0, args.src)
     import numpy as np
     from mpi4py import MPI
 
@@ -53,8 +52,8 @@ def main() -> None:
     touched = float(np.asarray(basis.shapes).sum()) + float(rows32.sum())  # read every page
     m = smaps_mib()
     line = (
-        f"rank {comm.Get_rank()}/{comm.Get_size()} ({Path(args.src).name}, fem from "
-        f"{Path(sys.modules['fem'].__file__).parent.parent.name}): RSS {m['Rss']:.0f} MiB, "
+        f"rank {comm.Get_rank()}/{comm.Get_size()} (fem from "
+        f"{Path(sys.modules['fem'].__file__).parent.parent}): RSS {m['Rss']:.0f} MiB, "
         f"PSS {m['Pss']:.0f} MiB, shared {m['Shared_Clean'] + m['Shared_Dirty']:.0f} MiB "
         f"(basis {basis.shapes.nbytes / 2**20:.0f} MiB, float32 rows "
         f"{rows32.nbytes / 2**20:.0f} MiB; checksum of values {touched:.6e})"

@@ -2,12 +2,12 @@
 rank-0 serial part, and a projection to 16 and 64 ranks from the measured costs; BO's
 ``ask(n_points=k)`` cost beside it.
 
-    python benchmarks/jacobian_scaling.py                     # ca220-small, spans 3:4, 20 Hz
-    python benchmarks/jacobian_scaling.py --case ca220 --n-modes 12000 --spans 8:18 \\
+    python -m benchmarks.jacobian_scaling                     # ca220-small, spans 3:4, 20 Hz
+    python -m benchmarks.jacobian_scaling --case ca220 --n-modes 12000 --spans 8:18 \\
         --max-columns 8 --ranks 2                             # full-case costs, projected
-    python benchmarks/jacobian_scaling.py --from-ident ident.nc   # project a measured batch
+    python -m benchmarks.jacobian_scaling --from-ident ident.nc   # project a measured batch
 
-The driver starts ``mpirun -n R python benchmarks/jacobian_scaling.py --child ...`` for each R.
+The driver starts ``mpirun -n R python -m benchmarks.jacobian_scaling --child ...`` for each R.
 A child builds the FE forward of the case (``problem.identifiability``: the force at the case
 speed, its nuisances, all parameters of the spans: droppers and masts), warms every rank up (one
 full run each: numba, basis rows), then times one ``jacobian_at`` at the design through the
@@ -34,8 +34,7 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+ROOT = Path(__file__).resolve().parent.parent  # the children run from here (-m benchmarks.*)
 
 
 class _TimedEvaluator:
@@ -241,7 +240,8 @@ def main(argv=None) -> int:
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     rows = []
     for r in args.ranks:
-        cmd = ["mpirun", "-n", str(r), "--oversubscribe", sys.executable, __file__, "--child"]
+        cmd = ["mpirun", "-n", str(r), "--oversubscribe", sys.executable]
+        cmd += ["-m", "benchmarks.jacobian_scaling", "--child"]
         cmd += ["--case", args.case, "--spans", args.spans]
         cmd += ["--n-modes", str(args.n_modes)] if args.n_modes else ["--f-max", str(args.f_max)]
         if args.cache_dir:

@@ -1,10 +1,10 @@
 """The line flow over k small sections, 1 and 2 at once on this machine; the per-section cost
 split (modal basis, identification, I/O); and the projection to a 100 km line on N Slurm jobs.
 
-    python benchmarks/scaling.py --line                      # k = 2 sections, 1 and 2 at once
-    python benchmarks/scaling.py --line --k 4 --concurrency 1 2 --max-iterations 2
-    python benchmarks/scaling.py --line --processes          # sections at once as processes
-    python benchmarks/line_scaling.py --project-only --basis-s 402   # the table alone
+    python -m benchmarks.scaling --line                      # k = 2 sections, 1 and 2 at once
+    python -m benchmarks.scaling --line --k 4 --concurrency 1 2 --max-iterations 2
+    python -m benchmarks.scaling --line --processes          # sections at once as processes
+    python -m benchmarks.line_scaling --project-only --basis-s 402   # the table alone
 
 Each section is ``ca220-small`` with its own seeded as-built droppers (spans 3-4, 32
 parameters), a force record and a survey at masts and mid-span (2 mm), identified by GN
@@ -35,8 +35,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+ROOT = Path(__file__).resolve().parent.parent  # the children run from here (-m benchmarks.*)
 
 SMALL_PARAMETERS = 32  # ca220-small, spans 3-4 droppers
 FULL_PARAMETERS = 209  # ca220, spans 8-18 droppers + brackets at masts 8-18 (the paper's)
@@ -177,7 +176,7 @@ def measure(work: Path, sections, concurrency: int, max_iterations: int, process
         share = sections[i::concurrency]
         manifest = folder / f"line-{i}.toml"
         write_manifest(manifest, share, max_iterations)
-        cmd = [sys.executable, __file__, "--child", str(manifest)]
+        cmd = [sys.executable, "-m", "benchmarks.line_scaling", "--child", str(manifest)]
         procs.append(subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True))
     costs, assembly = [], 0.0
     for pr in procs:

@@ -5,8 +5,8 @@ modes found, highest frequency, wall time, peak memory (max RSS summed over rank
 of the stored basis. Each measurement runs in its own process (``mpirun -n R`` for R > 1) so
 that the peak memory is that of one solve.
 
-    python benchmarks/modes.py                       # 1 000, 4 000, 12 000 modes on 1 and 2 ranks
-    python benchmarks/modes.py --modes 1000 --ranks 2 --out out/bench_modes.jsonl
+    python -m benchmarks.modes                       # 1 000, 4 000, 12 000 modes on 1 and 2 ranks
+    python -m benchmarks.modes --modes 1000 --ranks 2 --out out/bench_modes.jsonl
 
 Target: 12 000 modes in under 20 minutes and under 12 GB.
 """
@@ -33,7 +33,6 @@ def worker(args: argparse.Namespace) -> None:
     petsc4py.init(sys.argv[:1] + args.petsc)
     from mpi4py import MPI
 
-    sys.path.insert(0, ROOT)
     from fem.case import load_case
     from fem.modal_basis import compute_modal_basis, save_basis
     from fem.model import discretize
@@ -104,7 +103,6 @@ def driver(args: argparse.Namespace) -> None:
     env.setdefault("OPENBLAS_NUM_THREADS", "1")
     env.setdefault("PETSC_DIR", "/usr/lib/petscdir/petsc3.18/x86_64-linux-gnu-real")
     env.setdefault("SLEPC_DIR", "/usr/lib/slepcdir/slepc3.18/x86_64-linux-gnu-real")
-    env["PYTHONPATH"] = ROOT + os.pathsep + env.get("PYTHONPATH", "")
     out = open(args.out, "a") if args.out else None  # noqa: SIM115
     header = (
         f"{'modes':>6} {'ranks':>5} {'n_dof':>7} {'found':>6} {'f_max Hz':>9} "
@@ -113,7 +111,7 @@ def driver(args: argparse.Namespace) -> None:
     print(header, flush=True)
     for n in args.modes:
         for r in args.ranks:
-            cmd = [sys.executable, os.path.abspath(__file__), "--worker-modes", str(n)]
+            cmd = [sys.executable, "-m", "benchmarks.modes", "--worker-modes", str(n)]
             cmd += ["--case", args.case]
             if args.element_size is not None:
                 cmd += ["--element-size", str(args.element_size)]
@@ -121,7 +119,7 @@ def driver(args: argparse.Namespace) -> None:
             if r > 1:
                 cmd = ["mpirun", "-n", str(r), "--allow-run-as-root", "--oversubscribe", *cmd]
             t = time.perf_counter()
-            proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+            proc = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT)
             lines = [x for x in proc.stdout.splitlines() if x.startswith("RESULT ")]
             if proc.returncode != 0 or not lines:
                 print(f"{n:>6} {r:>5} FAILED ({proc.returncode}): {proc.stderr[-2000:]}")

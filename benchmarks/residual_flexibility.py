@@ -1,6 +1,6 @@
 """Loading the cached basis and computing / loading the residual flexibility (full ca220).
 
-Usage: python benchmarks/residual_flexibility.py  (needs the 12 000-mode basis in the cache,
+Usage: python -m benchmarks.residual_flexibility  (needs the 12 000-mode basis in the cache,
 ``$CATENARY_CACHE_DIR``; prints load, selected-inverse, compute and cached-load times)
 """
 

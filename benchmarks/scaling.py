@@ -1,17 +1,18 @@
 """One BO batch of k candidates on 1 and 2 MPI ranks: wall time, parallel efficiency, ask/tell
 versus simulation time, per-rank memory.
 
-    python benchmarks/scaling.py                 # toy forward, 0.2 s per simulation, k = 4
-    python benchmarks/scaling.py --k 8 --delay 1 --ranks 1 2
-    python benchmarks/scaling.py --fem --case ca220 --reference ref.nc --n-modes 12000
+    python -m benchmarks.scaling                 # toy forward, 0.2 s per simulation, k = 4
+    python -m benchmarks.scaling --k 8 --delay 1 --ranks 1 2
+    python -m benchmarks.scaling --fem --case ca220 --reference ref.nc --n-modes 12000
                                                  # the FE forward (problem.identification)
-    python benchmarks/scaling.py --line          # the line flow (benchmarks/line_scaling.py)
-    python benchmarks/scaling.py --jacobian [...]  # a Gauss-Newton Jacobian batch instead:
+    python -m benchmarks.scaling --line          # the line flow (benchmarks/line_scaling.py)
+    python -m benchmarks.scaling --jacobian [...]  # a Gauss-Newton Jacobian batch instead:
                                                  # benchmarks/jacobian_scaling.py [...]
 
-The driver starts ``mpirun -n R python benchmarks/scaling.py --child ...`` for each R and prints a
-table. The toy forward costs microseconds, so ``--delay`` adds a sleep per simulation to stand in
-for a real one (``--delay 0`` measures the pure MPI overhead).
+The driver starts ``mpirun -n R python -m benchmarks.scaling --child ...`` for each R and prints
+a table. The toy forward (:func:`sleeping_forward`, on the parameters of ``ca220-small``) only
+sleeps ``--delay`` s per simulation to stand in for a real one (``--delay 0`` measures the pure
+MPI overhead).
 """
 
 from __future__ import annotations
@@ -25,8 +26,24 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+ROOT = Path(__file__).resolve().parent.parent  # the children run from here (-m benchmarks.*)
+
+
+def sleeping_forward(delay: float, n_samples: int = 1000):
+    """Forward factory of the toy batch (every rank calls it): each call sleeps ``delay`` s and
+    returns ``n_samples`` samples of sum(theta^2) N, so that only the MPI and optimiser costs
+    are measured beside the stand-in simulation time."""
+    import numpy as np
+
+    from inverse.evaluator import ForwardResult
+
+    def forward(req):
+        t0 = time.perf_counter()
+        time.sleep(delay)
+        force = np.full(n_samples, float(np.sum(np.square(req.theta))))
+        return ForwardResult(force, time.perf_counter() - t0, {})
+
+    return forward
 
 
 def child(args) -> None:
@@ -41,16 +58,18 @@ def child(args) -> None:
     rank = comm.Get_rank()
     spec = json.loads(args.problem)
     if rank == 0:
-        if "toy" in spec:  # the analytic toy of the test support code (sleeps per simulation)
-            from tests.support.toy_factory import toy_problem
+        if "toy" in spec:  # a forward that only sleeps, on the parameters of ca220-small
+            from fem.case import load_case
+            from problem.parameters import layout_for
 
-            prob = toy_problem(**spec["toy"])
+            factory = ForwardFactory("benchmarks.scaling:sleeping_forward", spec["toy"])
+            layout = layout_for(load_case("ca220-small"), identified_only=True)
         else:
             from problem.identification import build_problem
 
             prob = build_problem(spec)
-        factory = prob.forward_factory
-        layout = prob.layout
+            factory = prob.forward_factory
+            layout = prob.layout
     if rank != 0:
         serve_forever(comm)
     else:
@@ -107,8 +126,7 @@ def main(argv=None) -> int:
 
         return line_main([a for a in argv if a != "--line"])
     if "--jacobian" in argv:  # thin dispatch: the Gauss-Newton Jacobian batch
-        sys.path.insert(0, str(ROOT / "benchmarks"))
-        import jacobian_scaling
+        from benchmarks import jacobian_scaling
 
         return jacobian_scaling.main([a for a in argv if a != "--jacobian"])
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
@@ -144,7 +162,8 @@ def main(argv=None) -> int:
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     rows = []
     for r in args.ranks:
-        cmd = ["mpirun", "-n", str(r), "--oversubscribe", sys.executable, __file__, "--child"]
+        cmd = ["mpirun", "-n", str(r), "--oversubscribe", sys.executable]
+        cmd += ["-m", "benchmarks.scaling", "--child"]
         cmd += ["--k", str(args.k), "--problem", args.problem]
         out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
         line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]

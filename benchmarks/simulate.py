@@ -6,9 +6,9 @@ Prints simulated time, wall time, real-time ratio, time per step and peak memory
 (rows = ``model.dynamic_dofs()``, frequencies spread 0.5 Hz .. 2 kHz, dropper-end rows
 equal so droppers never slacken): this times the kernel only; its forces are not physical.
 
-Usage: python benchmarks/simulate.py [--modes 12000 4000] [--real] [--float64]
+Usage: python -m benchmarks.simulate [--modes 12000 4000] [--real] [--float64]
 
-``python benchmarks/simulate.py --end-to-end [...]`` instead times the ``catenary simulate``
+``python -m benchmarks.simulate --end-to-end [...]`` instead times the ``catenary simulate``
 command end to end, cold and warm, before/after (``benchmarks/simulate_end_to_end.py``).
 """
 
@@ -19,7 +19,6 @@ import resource
 import sys
 import time
 import types
-from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
@@ -51,8 +50,7 @@ def synthetic_basis(model, n_modes: int, seed: int = 0):
 def main() -> None:
     if "--end-to-end" in sys.argv:
         sys.argv.remove("--end-to-end")
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from simulate_end_to_end import main as end_to_end
+        from benchmarks.simulate_end_to_end import main as end_to_end
 
         return end_to_end()
     ap = argparse.ArgumentParser()

@@ -8,7 +8,7 @@ call and its parts: static solve (Newton from the design), the dynamics (``simul
 system + time loop + filter + dataset) with the time loop separately, and the rest (sampling
 the force on the grid). The incumbent's own run (once per incumbent) is printed apart.
 
-Usage: python benchmarks/simulate_candidate.py [--case ca220] [--n-modes 12000] [--repeat 3]
+Usage: python -m benchmarks.simulate_candidate [--case ca220] [--n-modes 12000] [--repeat 3]
        [--from-design]     (the candidate's static solve: Newton from the design, instead of
                             the forward's full Newton from the incumbent's displacement)
        [--stop-spans K]    (the candidate's run stops K spans after the restart mast:
@@ -22,11 +22,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault("OMPI_MCA_ess_singleton_isolated", "1")
 
 

@@ -17,7 +17,7 @@ case: full Newton from the design, and (this checkout) Newton from the incumbent
 
 Usage::
 
-    python benchmarks/simulate_end_to_end.py [--case ca220] [--n-modes 12000]
+    python -m benchmarks.simulate_end_to_end [--case ca220] [--n-modes 12000]
         [--cache-dir DIR] [--before-dir WORKTREE --before-cache DIR] [--repeat 2] [--candidate]
 """
 

@@ -1,6 +1,6 @@
 """Benchmark: form-finding plus one as-built static solve of a case (default: full ca220).
 
-Prints wall times and peak memory. Run: ``.venv/bin/python benchmarks/static.py [CASE]``
+Prints wall times and peak memory. Run: ``.venv/bin/python -m benchmarks.static [CASE]``
 (``make bench``). Target on this 2-core machine: under 5 s and 2 GB on one rank.
 """
 

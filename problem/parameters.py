@@ -149,7 +149,7 @@ def as_built_reference(
     ``layout``. ``dropper_draw='independent'``: one draw per dropper (each wire its own);
     ``'paired'``: one draw per dropper position, shared by the two wires' droppers there (the
     pair's two droppers keep equal lengths; this gives a contact-force scatter close to the
-    paper's 23.7 N, independent draws about twice that: ``benchmarks/identifiability.py``).
+    paper's 23.7 N, independent draws about twice that: ``studies/identifiability.py``).
     """
     full = layout_for(case)
     theta = full.zeros()

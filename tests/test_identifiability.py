@@ -12,7 +12,7 @@ sector (N/mm):
 | basis | S, total force | D/S, total force | D/S, per-wire force |
 |---|---|---|---|
 | 30 Hz (this test) | 0.232..0.311 | 0.043..0.071 | >= 15.8 |
-| 60 Hz (CLI default, ``benchmarks/identifiability.py``) | 0.229..0.300 | 0.045..0.071 | >= 15 |
+| 60 Hz (CLI default, ``studies/identifiability.py``) | 0.229..0.300 | 0.045..0.071 | >= 15 |
 
 This holds only where both wires touch, and only for small steps, hence 0.1 mm: with 1 mm steps
 the two positions where one wire's raw force under the dropper already dips to 7..20 N lose

@@ -100,7 +100,7 @@ def _table(ident: Path, outcome) -> None:
     print(f"  calibration of this draw: e^T C^-1 e = {m:.1f} for {len(e)} parameters "
           f"(chi-square {len(e)}: mean {len(e)}, 95 % below {chi2.ppf(0.95, len(e)):.1f}; "
           f"this draw at the {chi2.cdf(m, len(e)):.0%} point); over seeds: "
-          "python benchmarks/gn_fe.py demo-data")  # fmt: skip
+          "python -m studies.gn_fe demo-data")  # fmt: skip
     # the force alone at the solution: the force rows of the final window's Jacobian (no new
     # simulation), with the same prior
     res, obs = outcome.result, outcome.gn.problem.observations

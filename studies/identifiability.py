@@ -33,9 +33,9 @@ simulation with linear droppers (to separate the dropper-slack from the contact 
 
 Usage::
 
-    python benchmarks/identifiability.py [--case ca220-small] [--span S] [--n-modes N |
+    python -m studies.identifiability [--case ca220-small] [--span S] [--n-modes N |
         --f-max HZ] [--step 0.001] [--pair P] [--base-seed N] [--no-slack]
-    python benchmarks/identifiability.py --pair-correlation [--seeds 3] [--case ca220
+    python -m studies.identifiability --pair-correlation [--seeds 3] [--case ca220
         --n-modes 12000]
 
 Everything runs through the project's APIs (``problem.setup.shared_setup``,

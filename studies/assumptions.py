@@ -26,9 +26,9 @@ baseline) move: the truncation check of the sensitivity.
 
 Usage (the measured table of docs/readme-assumptions.md)::
 
-    python benchmarks/assumptions.py --case ca220 --element-size 1 --f-max 30 \
+    python -m studies.assumptions --case ca220 --element-size 1 --f-max 30 \
         --no-static-correction [--seeds 3] [--only NAME ...] [--list] [--out-dir out/assumptions]
-    python benchmarks/assumptions.py --case ca220 --element-size 1 --f-max 30 \
+    python -m studies.assumptions --case ca220 --element-size 1 --f-max 30 \
         --no-static-correction --check-variant per-wire --check-n-modes 12000 \
         [--check-base-modes ~/.cache/catenary/modes-<fp>.nc]
 

@@ -5,7 +5,7 @@ each in its own process (so a rerun resumes from the journals), then prints the 
 paper's Figure 8 (global ErrorFc against subproblems and simulations, wall time) and the final
 errors per parameter group (L_d, H_mw, H_sa, Y_sa), plus the error of the dropper-pair mean
 (w1 + w2) / 2 and half-difference (w1 - w2) / 2, which the total contact force observes very
-differently (``benchmarks/identifiability.py``).
+differently (``studies/identifiability.py``).
 
 The reference carries deviations only inside the identified sector (``--spans``): droppers of
 those spans, Table 3 brackets of their masts; with ``--spans`` the case's full sector (8..18
@@ -13,9 +13,9 @@ for ca220) it is the paper's reference.
 
 Usage::
 
-    python benchmarks/algorithms.py --case ca220 --spans 8:9 --n-modes 12000 --out out/alg
-    python benchmarks/algorithms.py --case ca220-small --spans 3:4 --out out/alg-small
-    python benchmarks/algorithms.py ... --report-only   # tabulate what --out holds
+    python -m studies.algorithms --case ca220 --spans 8:9 --n-modes 12000 --out out/alg
+    python -m studies.algorithms --case ca220-small --spans 3:4 --out out/alg-small
+    python -m studies.algorithms ... --report-only   # tabulate what --out holds
 
 Wall time in the table is that of each ``catenary identify`` process (with ``--report-only``:
 simulation + BO time recorded in the result, without the setup).

@@ -5,27 +5,23 @@ toy's and the FE case's time step), chi2/nu on pure noise, calibration over seed
 the 95 % intervals, RMS error / RMS std), accepted fraction, iterations and simulations per run,
 restarted/truncated Jacobian columns against full central differences, the swap trial.
 
-    python benchmarks/gn_toys.py [--seeds 10]
+    python -m tests.gn_toy_figures [--seeds 10]   # from the repository root
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from inverse.evaluator import EvalRequest, SerialEvaluator  # noqa: E402
-from inverse.force_residual import filter_noise, nyquist_step  # noqa: E402
-from inverse.gauss_newton import GNConfig, GNProblem, jacobian_at  # noqa: E402
-from inverse.gn_run import identify_gn  # noqa: E402
-from inverse.record_observation import RecordObservation  # noqa: E402
-from inverse.residuals import ObservationSet  # noqa: E402
-from tests.support.gn_toys import (  # noqa: E402
+from inverse.evaluator import EvalRequest, SerialEvaluator
+from inverse.force_residual import filter_noise, nyquist_step
+from inverse.gauss_newton import GNConfig, GNProblem, jacobian_at
+from inverse.gn_run import identify_gn
+from inverse.record_observation import RecordObservation
+from inverse.residuals import ObservationSet
+from tests.support.gn_toys import (
     DT,
     SPEED,
     CausalToy,

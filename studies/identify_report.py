@@ -1,7 +1,7 @@
 """Per parameter group (L_d, H_mw, H_sa, Y_sa): the figures of an identification against its
 truth, from ``identify.nc`` files (GN or BO) of a synthetic reference.
 
-    python benchmarks/identify_report.py gn-ds2.nc [a4.nc ...] [--truth ref.nc] [--stages]
+    python -m studies.identify_report gn-ds2.nc [a4.nc ...] [--truth ref.nc] [--stages]
 
 Prints, per file and group: RMS error (mm), mean posterior std (mm), how many truths lie inside
 the 95 % intervals (GN: parameters with identifiability >= 0.5 and not at a bound), the number
@@ -22,15 +22,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import xarray as xr
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from inverse.gn_parameters import pair_mean_and_difference, twin_pairs  # noqa: E402
+from inverse.gn_parameters import pair_mean_and_difference, twin_pairs
 
 GROUPS = ("L_d", "H_mw", "H_sa", "Y_sa")
 

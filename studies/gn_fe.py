@@ -6,25 +6,22 @@ CLI's path (``problem.gn.build_gn`` + ``problem.gn.run_gn``, the ``[gn]`` config
 and surveys are written to ``--work`` (kept, so that reruns reuse them). One core of a shared
 machine: wall times noisy.
 
-    python benchmarks/gn_fe.py jacobian                 # columns vs full-run central differences
-    python benchmarks/gn_fe.py worth --seeds 3 1 2      # survey alone vs + force; calibration
-    python benchmarks/gn_fe.py demo-data --seeds 3 1 2  # the demo's data (survey at droppers 1 mm)
-    python benchmarks/gn_fe.py noise --seeds 1 2 3      # pure noise: chi2/nu of the design's force
-    python benchmarks/gn_fe.py nuisance --seeds 4       # shifted 0.3 m, stretched 0.2 %, +5 N
-    python benchmarks/gn_fe.py posterior --seeds 3 1 2  # posteriors at the worth runs' estimates
+    python -m studies.gn_fe jacobian                 # columns vs full-run central differences
+    python -m studies.gn_fe worth --seeds 3 1 2      # survey alone vs + force; calibration
+    python -m studies.gn_fe demo-data --seeds 3 1 2  # the demo's data (survey at droppers 1 mm)
+    python -m studies.gn_fe noise --seeds 1 2 3      # pure noise: chi2/nu of the design's force
+    python -m studies.gn_fe nuisance --seeds 4       # shifted 0.3 m, stretched 0.2 %, +5 N
+    python -m studies.gn_fe posterior --seeds 3 1 2  # posteriors at the worth runs' estimates
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 CASE, SPANS, F_MAX, N_MODES = "ca220-small", (3, 3), 30.0, None  # --case, --spans, --n-modes
 

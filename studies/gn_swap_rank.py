@@ -1,26 +1,22 @@
 """Where the right twin-wire swap ranks among the multistart starts, by Phi and by the refit.
 
-At the final state of a GN result of ``benchmarks/gn_fe.py`` (ca220-small, span 3), one full
+At the final state of a GN result of ``studies/gn_fe.py`` (ca220-small, span 3), one full
 run, one Jacobian and the swap trial's full runs (block swaps and the mirror image); the
 candidates ranked as the multistart takes them: the mirror image first, then by Phi of the
 unrefitted candidate (``GN_REVISION`` <= 4) or by the Phi predicted after one Gauss-Newton
 step with the swapped pairs' Jacobian columns exchanged (since 5). Prints each ranking's first
 six with their dropper RMS error against the truth.
 
-    python benchmarks/gn_swap_rank.py WORK/gn-both-6.nc WORK/ref-s6-n2-independent.nc \\
+    python -m studies.gn_swap_rank WORK/gn-both-6.nc WORK/ref-s6-n2-independent.nc \\
         WORK/survey-s6-n2-independent-masts+midspan-0.002-1.csv
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def main() -> None:
@@ -32,7 +28,6 @@ def main() -> None:
     for f in (args.result, args.reference, args.survey):
         if not Path(f).is_file():
             raise SystemExit(f"{f}: no such file")
-    import gn_fe
     import xarray as xr
 
     from inverse.evaluator import SerialEvaluator
@@ -40,6 +35,7 @@ def main() -> None:
     from inverse.replay import ReplayingEvaluator
     from problem.gn import build_gn, gn_run_config
     from problem.spec import IdentificationSpec, Observation
+    from studies import gn_fe
 
     fspec, _ = gn_fe._setup(None)
     obs = (Observation("force", args.reference), Observation("survey", args.survey))

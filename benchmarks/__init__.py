@@ -1,0 +1,1 @@
+"""Speed benchmarks: wall time, memory and scaling of the solver pieces (see README.md here)."""

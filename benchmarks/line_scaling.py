@@ -1,14 +1,14 @@
 """The line flow over k small sections, 1 and 2 at once on this machine; the per-section cost
 split (modal basis, identification, I/O); and the projection to a 100 km line on N Slurm jobs.
 
-    python benchmarks/scaling.py --line                      # k = 2 sections, 1 and 2 at once
-    python benchmarks/scaling.py --line --k 4 --concurrency 1 2 --max-iterations 2
-    python benchmarks/scaling.py --line --processes          # sections at once as processes
-    python benchmarks/line_scaling.py --project-only --basis-s 402   # the table alone
+    python -m benchmarks.scaling --line                      # k = 2 sections, 1 and 2 at once
+    python -m benchmarks.scaling --line --k 4 --concurrency 1 2 --max-iterations 2
+    python -m benchmarks.scaling --line --processes          # sections at once as processes
+    python -m benchmarks.line_scaling --project-only --basis-s 402   # the table alone
 
 Each section is ``ca220-small`` with its own seeded as-built droppers (spans 3-4, 32
 parameters), a force record and a survey at masts and mid-span (2 mm), identified by GN
-(force + survey, one window, a small iteration budget) through :func:`flows.line_run.run_line`
+(force + survey, one window, a small iteration budget) through :func:`problem.line.run.run_line`
 (what ``catenary line`` runs; the Prefect flow ``identify-line`` runs the same orchestration
 with subflows). Every section gets its own empty basis cache, as on a real line whose sections
 all differ: its modal basis is solved cold (492 modes < 20 Hz). The cost of a section is split
@@ -35,8 +35,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
+ROOT = Path(__file__).resolve().parent.parent  # the children run from here (-m benchmarks.*)
 
 SMALL_PARAMETERS = 32  # ca220-small, spans 3-4 droppers
 FULL_PARAMETERS = 209  # ca220, spans 8-18 droppers + brackets at masts 8-18 (the paper's)
@@ -85,7 +84,7 @@ def timed_runner(costs: dict[str, SectionCost], t_origin: float):
     """A ``run_line`` section runner that records the cost split of every section."""
 
     def runner(name: str, spec: dict, config: dict, out: str) -> dict:
-        from flows.basis import collective_basis
+        from problem.basis import collective_basis
         from problem.gn import build_gn
         from problem.gn_windows import GNWindowRun
 
@@ -142,7 +141,7 @@ def write_manifest(path: Path, sections, max_iterations: int) -> None:
 
 
 def _run_manifest(manifest: Path, out: Path, concurrency: int) -> tuple[list, float, float]:
-    from flows.line_run import run_line
+    from problem.line.run import run_line
 
     costs: dict[str, SectionCost] = {}
     t0 = time.perf_counter()
@@ -177,7 +176,7 @@ def measure(work: Path, sections, concurrency: int, max_iterations: int, process
         share = sections[i::concurrency]
         manifest = folder / f"line-{i}.toml"
         write_manifest(manifest, share, max_iterations)
-        cmd = [sys.executable, __file__, "--child", str(manifest)]
+        cmd = [sys.executable, "-m", "benchmarks.line_scaling", "--child", str(manifest)]
         procs.append(subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True))
     costs, assembly = [], 0.0
     for pr in procs:

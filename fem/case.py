@@ -21,7 +21,7 @@ from __future__ import annotations
 import os
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -55,6 +55,7 @@ __all__ = [
     "Supports",
     "Layout",
     "WireProps",
+    "case_values",
     "load_case",
     "parse_case",
     "builtin_case_names",
@@ -219,6 +220,28 @@ def builtin_case_names() -> list[str]:
     return sorted(
         entry.name[: -len(".toml")] for entry in root.iterdir() if entry.name.endswith(".toml")
     )
+
+
+def case_values(case: Case) -> dict[str, object]:
+    """The case's values by dotted name (``pantograph.mass``, ``spans.3.length``, ...), in SI
+    units as in the case file; the file it was read from is left out. A record states them, so
+    that a fit can name the values that differ from its own case."""
+    out: dict[str, object] = {}
+
+    def walk(prefix: str, value) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        elif isinstance(value, list | tuple) and value and isinstance(value[0], dict):
+            for j, v in enumerate(value, start=1):
+                walk(f"{prefix}.{j}", v)
+        else:
+            out[prefix] = list(value) if isinstance(value, tuple) else value
+
+    case_dict = asdict(case)
+    case_dict.pop("source", None)
+    walk("", case_dict)
+    return out
 
 
 def load_case(name_or_path: str | os.PathLike[str]) -> Case:

@@ -35,8 +35,9 @@ _FIELDS = ("dropper_length", "hinge_offset", "u", "history")
 
 
 def design_key(model) -> str:
-    """sha256 naming the design of ``model`` (format and the model's fingerprint)."""
-    return hashlib.sha256(f"{DESIGN_FORMAT}:{model.fingerprint()}".encode()).hexdigest()
+    """sha256 naming the design of ``model`` (format and the catenary's fingerprint: the
+    form-finding does not depend on the pantograph or the run settings)."""
+    return hashlib.sha256(f"{DESIGN_FORMAT}:{model.catenary_fingerprint()}".encode()).hexdigest()
 
 
 def design_path(cache_dir: str | os.PathLike, model) -> Path:

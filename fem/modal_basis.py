@@ -136,8 +136,8 @@ def _check_header(path, attrs: dict, fmt: str, fingerprint: str | None, checksum
 
 
 def _case_blob(model) -> str:
-    if hasattr(model, "fingerprint") and callable(model.fingerprint):
-        return model.fingerprint()
+    if hasattr(model, "catenary_fingerprint") and callable(model.catenary_fingerprint):
+        return model.catenary_fingerprint()
     case = asdict(model.case) if is_dataclass(model.case) else repr(model.case)
     return json.dumps({"case": case, "h": model.element_size}, sort_keys=True, default=str)
 
@@ -145,9 +145,10 @@ def _case_blob(model) -> str:
 def basis_fingerprint(
     model, static, *, n_modes: int | None = None, f_max: float | None = None
 ) -> str:
-    """sha256 of the discretisation (case, element size), the request (n_modes, f_max) and
-    the static state: its provenance (form-finding + exact deviations, the same on any number
-    of ranks) when it has one, else u and the unstressed dropper lengths rounded to 1e-12 m."""
+    """sha256 of the discretisation (the catenary's values and the element size: not the
+    pantograph nor the run settings), the request (n_modes, f_max) and the static state: its
+    provenance (form-finding + exact deviations, the same on any number of ranks) when it has
+    one, else u and the unstressed dropper lengths rounded to 1e-12 m."""
     blob = {
         "format": FORMAT,
         "model": _case_blob(model),

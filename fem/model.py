@@ -26,6 +26,8 @@ from fem.elements import (
 from fem.mesh import CONTACT_A, CONTACT_B, MESSENGER, Mesh, build_mesh
 
 UX, UY, UZ, BETA, GAMMA = range(5)
+# Case fields the catenary's stiffness and mass (hence the modal basis) do not depend on
+NOT_CATENARY = ("name", "source", "pantograph", "simulation", "identified_spans")
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,11 +82,22 @@ class Model:
         return r[r >= 0]
 
     def fingerprint(self) -> str:
-        """sha256 of the case's values and the element size (identifies the discretisation).
-        The file the case was read from (``Case.source``) is left out: the same case read from
-        another checkout, or a copy of the file, keys the same cached basis."""
+        """sha256 of the case's values and the element size (identifies the discretisation and
+        the run settings). The file the case was read from (``Case.source``) is left out: the
+        same case read from another checkout, or a copy of the file, keys the same."""
         case = asdict(self.case)
         case.pop("source", None)
+        blob = json.dumps({"case": case, "h": self.element_size}, sort_keys=True, default=str)
+        return hashlib.sha256(blob.encode()).hexdigest()
+
+    def catenary_fingerprint(self) -> str:
+        """sha256 of what the catenary's stiffness and mass depend on: the case's values less
+        its name, file, pantograph and simulation settings (speed, time step, filter, damping,
+        sector), and the element size. The modal basis is keyed by it: a pantograph or a speed
+        of another value uses the same basis."""
+        case = asdict(self.case)
+        for key in NOT_CATENARY:
+            case.pop(key, None)
         blob = json.dumps({"case": case, "h": self.element_size}, sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()
 

@@ -325,7 +325,7 @@ def _form_find(model: Model, comm: MPI.Comm, prefix: str) -> Design:
         )
     return Design(
         dropper_length=L0, hinge_offset=h0, u=u, report=report,
-        provenance=f"form_find:{model.fingerprint()}",
+        provenance=f"form_find:{model.catenary_fingerprint()}",
     )  # fmt: skip
 
 

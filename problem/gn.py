@@ -204,8 +204,9 @@ def build_gn(
     for rec in spec.records:
         raw = read_record(rec.path, rec.speed_kmh)
         header = read_record_header(rec.path)
-        if (why := setup.basis_mismatch(header)) is not None:
-            warnings.warn(why, UserWarning, stacklevel=2)
+        for why in (setup.case_mismatch(header), setup.basis_mismatch(header)):
+            if why is not None:
+                warnings.warn(why, UserWarning, stacklevel=2)
         v = case_kmh if raw.speed is None else 3.6 * raw.speed
         if not 0.0 < v <= 500.0:
             raise UserError(f"{rec.path}: speed: {v:g} km/h outside the allowed (0, 500] km/h")

@@ -97,8 +97,9 @@ def build_problem(spec: IdentificationSpec | dict) -> Problem:
     grid = sample_grid(setup)
     rec = records[0]
     header = read_record_header(rec.path)
-    if (why := setup.basis_mismatch(header)) is not None:
-        warnings.warn(why, UserWarning, stacklevel=2)
+    for why in (setup.case_mismatch(header), setup.basis_mismatch(header)):
+        if why is not None:
+            warnings.warn(why, UserWarning, stacklevel=2)
     ref = load_reference(
         rec.path, grid, sector, sim.speed_kmh, speed_kmh=rec.speed_kmh,
         x_at_t0=time_grid(c).x_start, cutoff_hz=sim.filter_cutoff_hz,

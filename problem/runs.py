@@ -7,11 +7,14 @@ attributes (``catenary_kind = "run"``, ``case``, ``speed_kmh``, ...) and opens w
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import xarray as xr
 
 from common.errors import UserError
 from common.version import software_version
+from fem.case import case_values
 from fem.dynamics import simulate
 from fem.signal import lowpass
 from problem.parameters import DROPPER_DRAWS, as_built_reference
@@ -50,6 +53,7 @@ def _label(ds: xr.Dataset, setup: ForwardSetup, **attrs) -> xr.Dataset:
     ds.attrs.update(
         catenary_kind="run",
         case=setup.case.name,
+        case_values=json.dumps(case_values(setup.case), sort_keys=True),
         speed_kmh=float(ds.attrs.get("speed_kmh", setup.case.simulation.speed_kmh)),
         software_version=software_version(),
         Conventions="CF-1.8",

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import sys
 from dataclasses import dataclass
 
 import numpy as np
 
-from fem.case import Case, load_case
+from fem.case import Case, case_values, load_case
 from fem.deviations import Deviations
 from fem.errors import UserError
 from fem.model import Model, discretize
@@ -70,6 +71,30 @@ class ForwardSetup:
             f"{header.path}: simulated with {n} modes (basis {theirs[:12] or '?'}), this run uses "
             f"{used} (basis {mine[:12]}): for a synthetic record give the --f-max / --n-modes "
             "it was made with, else the misfit measures the modal truncation, not the geometry"
+        )
+
+    def case_mismatch(self, header: RecordHeader) -> str | None:
+        """The case values a synthetic record was made with that differ from this setup's case
+        (its ``case_values`` attribute; the name and the speed, which a record may have of its
+        own, left out), as one line, or None (the same, or a record without them)."""
+        stated = header.attrs.get("case_values")
+        if not stated:
+            return None
+        try:
+            theirs = json.loads(str(stated))
+        except ValueError:
+            return None
+        mine = case_values(self.case)
+        skip = {"name", "simulation.speed_kmh"}
+        keys = sorted(k for k in set(theirs) | set(mine) if k not in skip
+                      and theirs.get(k) != mine.get(k))  # fmt: skip
+        if not keys:
+            return None
+        shown = "; ".join(f"{k}: {theirs.get(k)!r} there, {mine.get(k)!r} here" for k in keys[:6])
+        more = f" (and {len(keys) - 6} more)" if len(keys) > 6 else ""
+        return (
+            f"{header.path}: made with other case values than this run's: {shown}{more}; the "
+            "misfit then measures these differences as well as the geometry"
         )
 
     def deviations(self, theta_full: np.ndarray) -> Deviations:

@@ -345,6 +345,14 @@ def write_gn_result(
         "block", (result.fit.chi2_per_nu > limit).astype(np.int8),
         {"units": "1", "long_name": "chi2/nu above its 99.9 % quantile (1 = misfit)"},
     )  # fmt: skip
+    misfit = result.fit.chi2_per_nu > limit
+    birge = float(np.sum(result.fit.chi2) / max(float(np.sum(result.fit.nu)), 1e-12))
+    scale = np.sqrt(max(1.0, birge)) if misfit.any() else 1.0
+    ds["posterior_std_inflated"] = (
+        "parameter", ds.posterior_std.values * scale,
+        {"units": "m", "long_name": "posterior std times sqrt(chi2/nu of all data) when a block "
+                                    "is misfit (else the posterior std)"},
+    )  # fmt: skip
     for line in misfit_warnings(result.block_names, result.fit.chi2, result.fit.nu):
         warnings.warn(f"identify: {line}", UserWarning, stacklevel=2)
     ds.attrs.update(

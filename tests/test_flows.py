@@ -360,6 +360,12 @@ def test_gn_flow_runs_one_task_per_window_and_equals_the_direct_run(
             np.testing.assert_array_equal(a[v].values, b[v].values, err_msg=v)
         assert a.sizes["window"] == 4
         assert np.all(a.posterior_std.values < a.prior_std.values)
+        # the misfit flag: chi2/nu above its 99.9 % quantile; the inflated std follows it
+        flagged = a.chi2_per_nu.values > a.chi2_per_nu_limit.values
+        np.testing.assert_array_equal(a.misfit.values, flagged.astype(np.int8))
+        birge = float(a.chi2.sum() / a.nu.sum())
+        scale = np.sqrt(max(1.0, birge)) if flagged.any() else 1.0
+        np.testing.assert_allclose(a.posterior_std_inflated, a.posterior_std * scale, rtol=1e-12)
     np.testing.assert_array_equal(summary["best_theta"], res.theta)
     assert summary["posterior_std"] == [float(v) for v in res.std[: len(gn.layout)]]
 

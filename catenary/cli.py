@@ -17,7 +17,8 @@ from common.errors import UserError
 # command name -> module catenary.commands.<name>; imported only when needed (a command's
 # imports are its own: ``simulate`` does not load the identification or Prefect)
 COMMANDS = (
-    "static", "modes", "simulate", "synth", "identify", "identifiability", "line", "demo", "plot"
+    "static", "modes", "simulate", "synth", "identify", "identifiability", "line", "demo", "plot",
+    "report",
 )  # fmt: skip
 USER_ERRORS = (UserError,)
 

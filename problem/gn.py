@@ -353,6 +353,7 @@ def write_gn_result(
         {"units": "m", "long_name": "posterior std times sqrt(chi2/nu of all data) when a block "
                                     "is misfit (else the posterior std)"},
     )  # fmt: skip
+    _add_data_points(ds, gn.problem.observations, result)
     for line in misfit_warnings(result.block_names, result.fit.chi2, result.fit.nu):
         warnings.warn(f"identify: {line}", UserWarning, stacklevel=2)
     ds.attrs.update(
@@ -366,6 +367,25 @@ def write_gn_result(
             evaluations_per_rank=np.array(log.per_rank, dtype=np.int64),
         )  # fmt: skip
     write_dataset_atomic(ds, Path(out))
+
+
+def _add_data_points(ds, observations, result) -> None:
+    """The data points of every block at the solution (``datum``: block index, x in m,
+    observed and predicted values in the block's units), for the report's along-track figure;
+    left out when the last window saw other data points (a low-passed stage)."""
+    if not result.windows:
+        return
+    difference = np.asarray(result.windows[-1].difference, dtype=float)
+    if difference.shape != (observations.n_data,):
+        return
+    observed = observations.observed
+    block = np.concatenate(
+        [np.full(b.size, i, dtype=np.int32) for i, b in enumerate(observations.blocks)]
+    )
+    ds["data_block"] = ("datum", block, {"units": "1", "long_name": "index on block"})
+    ds["data_x"] = ("datum", np.concatenate([b.x for b in observations.blocks]), {"units": "m"})
+    ds["data_observed"] = ("datum", observed, {"units": "see block_units"})
+    ds["data_predicted"] = ("datum", observed + difference, {"units": "see block_units"})
 
 
 def run_gn(gn: GNSetup, evaluator, config: dict | None, out: str):

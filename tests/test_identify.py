@@ -177,7 +177,7 @@ def test_bad_inputs(tmp_path):
 
 
 def test_plot_identify(tmp_path):
-    from catenary.plot_identify import plot_identify
+    from catenary.commands.plot import plot_file
 
     truth, ref = reference(DROPPERS, seed=2)
     cfg = dict(SMALL_CFG, bo=dict(SMALL_CFG["bo"], n_calls=3))
@@ -190,7 +190,8 @@ def test_plot_identify(tmp_path):
         tmp_path / "r.nc",
         true_theta=truth,
     )
-    plot_identify(tmp_path / "r.nc", tmp_path / "r.png")
+    with pytest.warns(UserWarning, match="no wire heights"):  # a toy case: no static model
+        plot_file(tmp_path / "r.nc", str(tmp_path / "r.png"))
     assert (tmp_path / "r.png").stat().st_size > 20_000
 
 

@@ -36,19 +36,16 @@ def plot_file(path: str | Path, out: str | None = None) -> str:
         from catenary.plot_run import plot_run
 
         plot_run(ds, out)
-    elif kind == "identify-gn":
-        from catenary.plot_gn import plot_gn
+    elif kind in ("identify", "identify-gn"):  # the along-track figure of catenary report
+        from catenary.plot_report import plot_report
+        from problem.report import read_result
 
-        plot_gn(ds, out)
+        ds.close()
+        plot_report(read_result(path), out)
     elif kind == "identifiability":
         from catenary.plot_identifiability import plot_identifiability
 
         plot_identifiability(ds, out)
-    elif kind == "identify":
-        from catenary.plot_identify import plot_identify
-
-        ds.close()
-        plot_identify(str(path), out)
     else:
         raise UserError(
             f"{path}: attribute catenary_kind: expected 'static', 'run', 'identify', "

@@ -1,0 +1,289 @@
+"""The report of an identification result (``identify.nc``, BO or GN): tables and the
+along-track figure an engineer reads first.
+
+:func:`read_result` reads either kind into one :class:`IdentificationResult` (one set of
+names: estimate, true value, bounds, posterior std where there is one); :func:`report_text`
+prints the per-group table (RMS error, mean posterior std, coverage of the 95 % intervals), the
+data blocks' chi2/nu with the misfit flag and the counts; :func:`plot_report` draws, along the
+track (x in m, masts marked), the contact-wire height of each wire — design, estimate with its
+2 sigma band, the truth when known — with the survey points, and under it the measured and
+fitted filtered force with the residual; and ErrorFc against simulations (the paper's Fig. 8).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from common.errors import UserError
+from inverse.misfit import chi2_limit_per_nu
+
+__all__ = [
+    "IdentificationResult",
+    "contact_wire_heights",
+    "group_rows",
+    "posterior_samples",
+    "read_result",
+    "report_text",
+]
+
+GROUPS = ("L_d", "H_mw", "H_sa", "Y_sa")
+Z95 = 1.959964  # two-sided 95 % quantile of the normal distribution
+
+
+@dataclass
+class IdentificationResult:
+    """An identification as read from its file (lengths in m, forces in N)."""
+
+    path: str
+    algorithm: str  # "GN" or A1..A5
+    case: str  # the case name or file
+    names: list[str]
+    x: np.ndarray  # (n,) m, parameter positions
+    estimate: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    std: np.ndarray | None  # posterior std (GN), None for BO
+    truth: np.ndarray | None
+    blocks: list[dict] = field(default_factory=list)  # name, units, chi2_per_nu, limit, misfit
+    counts: dict[str, int] = field(default_factory=dict)
+    error_history: tuple[np.ndarray, np.ndarray] | None = None  # (simulations, ErrorFc N)
+    force: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # x, measured, fitted (N)
+    survey: list[tuple[float, str, str, float, float]] = field(default_factory=list)
+    sector: tuple[float, float] | None = None
+
+    @property
+    def groups(self) -> np.ndarray:
+        return np.array([n.split(".")[0] for n in self.names])
+
+    @property
+    def error(self) -> np.ndarray | None:
+        return None if self.truth is None else self.estimate - self.truth
+
+
+def _truth_from(path: str, names: list[str]) -> np.ndarray:
+    import xarray as xr
+
+    if not Path(path).exists():
+        raise UserError(f"{path}: --truth: file not found")
+    with xr.open_dataset(path) as ref:
+        if "true_parameters" not in ref:
+            raise UserError(f"{path}: true_parameters: missing (not a synthetic reference)")
+        table = dict(zip((str(n) for n in ref.parameter.values), ref.true_parameters.values,
+                         strict=True))  # fmt: skip
+    missing = [n for n in names if n not in table]
+    if missing:
+        raise UserError(f"{path}: parameter {missing[0]} missing ({len(missing)} in all)")
+    return np.array([float(table[n]) for n in names])
+
+
+def read_result(path: str | Path, truth: str | None = None) -> IdentificationResult:
+    """Read a BO (``catenary_kind = identify``) or GN (``identify-gn``) result; ``truth``: a
+    synthetic reference whose ``true_parameters`` the estimate is compared with (else the
+    file's own true values, when it has them)."""
+    import xarray as xr
+
+    path = str(path)
+    if not Path(path).exists():
+        raise UserError(f"{path}: file not found")
+    try:
+        ds = xr.load_dataset(path)
+    except (OSError, ValueError) as e:
+        raise UserError(f"{path}: cannot read as netCDF: {e}") from None
+    kind = ds.attrs.get("catenary_kind", "")
+    if kind not in ("identify", "identify-gn"):
+        raise UserError(
+            f"{path}: attribute catenary_kind: {kind!r} is not an identification result "
+            "('identify' or 'identify-gn', written by catenary identify)"
+        )
+    names = [str(n) for n in ds.parameter.values]
+    gn = kind == "identify-gn"
+    own_truth = "true_value" if gn else "true_parameters"
+    res = IdentificationResult(
+        path=path,
+        algorithm="GN" if gn else str(ds.attrs.get("algorithm", "BO")),
+        case=str(ds.attrs.get("case", "")),
+        names=names,
+        x=np.asarray(ds["parameter_x"].values, dtype=float),
+        estimate=ds["estimate" if gn else "best_parameters"].values.astype(float),
+        lower=ds["lower_bound" if gn else "lower"].values.astype(float),
+        upper=ds["upper_bound" if gn else "upper"].values.astype(float),
+        std=ds.posterior_std.values.astype(float) if gn else None,
+        truth=_truth_from(truth, names) if truth else (
+            ds[own_truth].values.astype(float) if own_truth in ds else None),
+    )  # fmt: skip
+    if gn:
+        _read_gn(ds, res)
+    else:
+        _read_bo(ds, res)
+    return res
+
+
+def _read_gn(ds, res: IdentificationResult) -> None:
+    nu = ds.nu.values
+    limit = ds.chi2_per_nu_limit.values if "chi2_per_nu_limit" in ds else chi2_limit_per_nu(nu)
+    for i, name in enumerate(str(b) for b in ds.block.values):
+        c = float(ds.chi2_per_nu.values[i])
+        res.blocks.append(
+            {"name": name, "units": str(ds.block_units.values[i]), "chi2_per_nu": c,
+             "limit": float(limit[i]), "misfit": bool(c > limit[i]),
+             "rms": float(ds.residual_rms.values[i])}
+        )  # fmt: skip
+    res.counts = {
+        k[2:]: int(ds[k].values) for k in ds.data_vars if k.startswith("n_") and ds[k].ndim == 0
+    }
+    spec = json.loads(ds.attrs.get("spec", "{}") or "{}")
+    res.case = str(spec.get("forward", {}).get("case", res.case))
+    if "data_block" in ds:
+        blk = ds.data_block.values
+        for i, b in enumerate(res.blocks):
+            sel = blk == i
+            x, obs, pred = ds.data_x.values[sel], ds.data_observed.values[sel], None
+            pred = ds.data_predicted.values[sel]
+            if b["name"].startswith("force:") and res.force is None:
+                res.force = (x, obs, pred)
+    for o in spec.get("observations", []):
+        if o.get("kind") == "survey" and Path(o.get("path", "")).exists():
+            from inverse.survey import read_survey
+
+            sv = read_survey(o["path"], default_std=o.get("std") or 0.002)
+            res.survey = [
+                (float(sv.x[k]), str(sv.wire[k]), str(sv.quantity[k]), float(sv.value[k]),
+                 float(sv.std[k]))
+                for k in range(len(sv.x))
+            ]  # fmt: skip
+
+
+def _read_bo(ds, res: IdentificationResult) -> None:
+    res.counts = {"simulations": int(ds.attrs.get("n_evaluations", 0))}
+    sims = np.cumsum(ds.subproblem_n_simulations.values)
+    errors = ds.subproblem_global_error.values
+    res.error_history = (
+        np.concatenate([[1], 1 + sims]).astype(float),
+        np.concatenate([[float(ds.initial_error)], errors]),
+    )
+    x = ds.x.values
+    res.sector = (float(ds.attrs.get("sector_x0", x[0])), float(ds.attrs.get("sector_x1", x[-1])))
+    m = (x >= res.sector[0]) & (x <= res.sector[1])
+    res.force = (x[m], ds.reference_force.values[m], ds.best_force.values[m])
+
+
+@dataclass(frozen=True)
+class GroupRow:
+    """One parameter group's figures (mm; counts)."""
+
+    group: str
+    n: int
+    rms_error: float | None
+    max_error: float | None
+    mean_std: float | None
+    inside_95: int | None
+    at_bound: int
+
+
+def group_rows(res: IdentificationResult) -> list[GroupRow]:
+    """Per group present (L_d, H_mw, H_sa, Y_sa): RMS and largest error (with a truth), mean
+    posterior std and the truths inside the 95 % intervals (GN with a truth), estimates at a
+    bound (within 1e-6 m)."""
+    rows = []
+    err = res.error
+    for g in GROUPS:
+        sel = res.groups == g
+        if not sel.any():
+            continue
+        bound = (res.estimate[sel] <= res.lower[sel] + 1e-6) | (
+            res.estimate[sel] >= res.upper[sel] - 1e-6
+        )
+        e = None if err is None else err[sel]
+        s = None if res.std is None else res.std[sel]
+        rows.append(
+            GroupRow(
+                g, int(sel.sum()),
+                None if e is None else 1e3 * float(np.sqrt(np.mean(e**2))),
+                None if e is None else 1e3 * float(np.max(np.abs(e))),
+                None if s is None else 1e3 * float(np.mean(s)),
+                None if e is None or s is None else int(np.sum(np.abs(e) <= Z95 * s)),
+                int(bound.sum()),
+            )
+        )  # fmt: skip
+    return rows
+
+
+def _cell(v, fmt: str) -> str:
+    return "-" if v is None else format(v, fmt)
+
+
+def report_text(res: IdentificationResult) -> str:
+    """The report's tables as text."""
+    lines = [f"{res.path}: {res.algorithm} on {res.case}, {len(res.names)} parameters"]
+    lines.append(
+        f"  {'group':<6}{'n':>5}{'RMS err (mm)':>14}{'max err (mm)':>14}{'mean std (mm)':>15}"
+        f"{'inside 95 %':>13}{'at bound':>10}"
+    )
+    for r in group_rows(res):
+        inside = "-" if r.inside_95 is None else f"{r.inside_95}/{r.n}"
+        lines.append(
+            f"  {r.group:<6}{r.n:>5}{_cell(r.rms_error, '.3f'):>14}{_cell(r.max_error, '.3f'):>14}"
+            f"{_cell(r.mean_std, '.3f'):>15}{inside:>13}{r.at_bound:>10}"
+        )
+    if res.truth is None:
+        lines.append("  (no truth: give the synthetic reference with --truth for the errors)")
+    for b in res.blocks:
+        flag = "  MISFIT" if b["misfit"] else ""
+        lines.append(
+            f"  block {b['name']}: chi2/nu {b['chi2_per_nu']:.3g} (99.9 % limit "
+            f"{b['limit']:.3g}), residual RMS {b['rms']:.4g} {b['units']}{flag}"
+        )
+    if res.error_history is not None:
+        sims, err = res.error_history
+        lines.append(f"  ErrorFc {err[0]:.3f} -> {err[-1]:.4f} N in {int(sims[-1])} simulations")
+    if res.counts:
+        lines.append("  counts: " + ", ".join(f"{k} {v}" for k, v in res.counts.items()))
+    return "\n".join(lines)
+
+
+def contact_wire_heights(
+    case_name: str, names: list[str], thetas: list[np.ndarray], x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(len(thetas), 2, len(x)) static contact-wire heights (m) of each wire at ``x`` (m) for
+    each geometry (the values of ``names``, m; the other parameters at the design), and the
+    mast positions (m). One static solve per geometry, on this process."""
+    from mpi4py import MPI
+
+    from fem.case import load_case
+    from fem.mesh import CONTACT_A, CONTACT_B
+    from fem.model import discretize, wire_height_at
+    from fem.static import form_find, solve_static
+    from problem.parameters import layout_for, to_deviations
+
+    case = load_case(case_name)
+    model = discretize(case)
+    design = form_find(model, MPI.COMM_SELF)
+    layout = layout_for(case)
+    index = {n: i for i, n in enumerate(layout.names)}
+    out = np.empty((len(thetas), 2, x.size))
+    for k, theta in enumerate(thetas):
+        full = layout.zeros()
+        for n, v in zip(names, theta, strict=True):
+            full[index[n]] = v
+        state = solve_static(model, design, to_deviations(case, layout, full), MPI.COMM_SELF)
+        for w, wire in enumerate((CONTACT_A, CONTACT_B)):
+            out[k, w] = wire_height_at(model, state.u, wire, x)
+    return out, np.asarray(case.mast_x, dtype=float)
+
+
+def posterior_samples(res: IdentificationResult, n: int, seed: int = 0) -> list[np.ndarray]:
+    """``n`` geometries (m) drawn from the Gaussian posterior of a GN result, clipped to the
+    bounds; none for a BO result (no posterior)."""
+    if res.std is None or n <= 0:
+        return []
+    import xarray as xr
+
+    with xr.open_dataset(res.path) as ds:
+        cov = ds.posterior_covariance.values
+    draws = np.random.default_rng(seed).multivariate_normal(res.estimate, cov, size=n,
+                                                             method="eigh")  # fmt: skip
+    return list(np.clip(draws, res.lower, res.upper))

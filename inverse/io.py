@@ -1,4 +1,5 @@
-"""Atomic writing of result files (temp file in the same folder + rename)."""
+"""Result files: written atomically (temp file in the same folder + rename), read with a
+one-line error for a missing or unreadable file."""
 
 from __future__ import annotations
 
@@ -6,6 +7,8 @@ import os
 from pathlib import Path
 
 import xarray as xr
+
+from common.errors import UserError
 
 
 def write_dataset_atomic(ds: xr.Dataset, path: str | os.PathLike) -> Path:
@@ -22,3 +25,15 @@ def write_dataset_atomic(ds: xr.Dataset, path: str | os.PathLike) -> Path:
         if tmp.exists():
             tmp.unlink()
     return path
+
+
+def read_dataset(path: str | os.PathLike) -> xr.Dataset:
+    """The netCDF file at ``path``, loaded into memory; a missing or unreadable file is a
+    UserError naming it."""
+    path = Path(path)
+    if not path.exists():
+        raise UserError(f"{path}: file not found")
+    try:
+        return xr.load_dataset(path)
+    except (OSError, ValueError) as e:
+        raise UserError(f"{path}: cannot read as netCDF: {e}") from None

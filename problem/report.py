@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import UserError
+from inverse.io import read_dataset
 from inverse.misfit import chi2_limit_per_nu
 
 __all__ = [
@@ -27,6 +28,7 @@ __all__ = [
     "group_rows",
     "posterior_samples",
     "read_result",
+    "read_truth",
     "report_text",
 ]
 
@@ -64,16 +66,13 @@ class IdentificationResult:
         return None if self.truth is None else self.estimate - self.truth
 
 
-def _truth_from(path: str, names: list[str]) -> np.ndarray:
-    import xarray as xr
-
-    if not Path(path).exists():
-        raise UserError(f"{path}: --truth: file not found")
-    with xr.open_dataset(path) as ref:
-        if "true_parameters" not in ref:
-            raise UserError(f"{path}: true_parameters: missing (not a synthetic reference)")
-        table = dict(zip((str(n) for n in ref.parameter.values), ref.true_parameters.values,
-                         strict=True))  # fmt: skip
+def read_truth(path: str, names: list[str]) -> np.ndarray:
+    """The true values (m) of ``names`` in a synthetic reference's ``true_parameters``."""
+    ref = read_dataset(path)
+    if "true_parameters" not in ref:
+        raise UserError(f"{path}: true_parameters: missing (not a synthetic reference)")
+    table = dict(zip((str(n) for n in ref.parameter.values), ref.true_parameters.values,
+                     strict=True))  # fmt: skip
     missing = [n for n in names if n not in table]
     if missing:
         raise UserError(f"{path}: parameter {missing[0]} missing ({len(missing)} in all)")
@@ -84,15 +83,8 @@ def read_result(path: str | Path, truth: str | None = None) -> IdentificationRes
     """Read a BO (``catenary_kind = identify``) or GN (``identify-gn``) result; ``truth``: a
     synthetic reference whose ``true_parameters`` the estimate is compared with (else the
     file's own true values, when it has them)."""
-    import xarray as xr
-
     path = str(path)
-    if not Path(path).exists():
-        raise UserError(f"{path}: file not found")
-    try:
-        ds = xr.load_dataset(path)
-    except (OSError, ValueError) as e:
-        raise UserError(f"{path}: cannot read as netCDF: {e}") from None
+    ds = read_dataset(path)
     kind = ds.attrs.get("catenary_kind", "")
     if kind not in ("identify", "identify-gn"):
         raise UserError(
@@ -112,7 +104,7 @@ def read_result(path: str | Path, truth: str | None = None) -> IdentificationRes
         lower=ds["lower_bound" if gn else "lower"].values.astype(float),
         upper=ds["upper_bound" if gn else "upper"].values.astype(float),
         std=ds.posterior_std.values.astype(float) if gn else None,
-        truth=_truth_from(truth, names) if truth else (
+        truth=read_truth(truth, names) if truth else (
             ds[own_truth].values.astype(float) if own_truth in ds else None),
     )  # fmt: skip
     if gn:

@@ -28,6 +28,7 @@ import numpy as np
 import xarray as xr
 
 from inverse.gn_parameters import pair_mean_and_difference, twin_pairs
+from problem.report import read_truth
 
 GROUPS = ("L_d", "H_mw", "H_sa", "Y_sa")
 
@@ -49,15 +50,7 @@ def _truth(ds: xr.Dataset, path: str, names: list[str], truth_file: str | None) 
         return ds.true_value.values
     if truth_file is None:
         raise SystemExit(f"{path}: true_value: missing (give the synthetic reference: --truth)")
-    with xr.open_dataset(truth_file) as ref:
-        if "true_parameters" not in ref:
-            raise SystemExit(f"{truth_file}: true_parameters: missing (not a synthetic reference)")
-        table = dict(zip((str(n) for n in ref.parameter.values), ref.true_parameters.values,
-                         strict=True))  # fmt: skip
-    missing = [n for n in names if n not in table]
-    if missing:
-        raise SystemExit(f"{truth_file}: parameter: {missing[0]} missing ({len(missing)} in all)")
-    return np.array([table[n] for n in names])
+    return read_truth(truth_file, names)
 
 
 def _pair_errors(names: list[str], err: np.ndarray) -> tuple[float, float]:

@@ -17,15 +17,10 @@ def add_parser(sub) -> None:
 
 def plot_file(path: str | Path, out: str | None = None) -> str:
     """Write the figure of ``path`` (by its ``catenary_kind``) to ``out``; returns the PNG path."""
-    import xarray as xr
+    from inverse.io import read_dataset
 
     path = Path(path)
-    if not path.exists():
-        raise UserError(f"{path}: file not found")
-    try:
-        ds = xr.open_dataset(path)
-    except (OSError, ValueError) as e:
-        raise UserError(f"{path}: cannot read as netCDF: {e}") from None
+    ds = read_dataset(path)
     kind = ds.attrs.get("catenary_kind", "")
     out = out or str(path.with_suffix(".png"))
     if kind == "static":
@@ -40,7 +35,6 @@ def plot_file(path: str | Path, out: str | None = None) -> str:
         from catenary.plot_report import plot_report
         from problem.report import read_result
 
-        ds.close()
         plot_report(read_result(path), out)
     elif kind == "identifiability":
         from catenary.plot_identifiability import plot_identifiability

@@ -102,7 +102,7 @@ def _identify(fspec, ref, survey, config: dict, out: Path, use_force: bool = Tru
 
 def _figures(res, gn, truth=None) -> dict:
     """Errors, std, coverage of the 95 % intervals (identifiability >= 0.5, not at a bound)."""
-    from inverse.gn_parameters import pair_mean_and_difference
+    from inverse.gn.parameters import pair_mean_and_difference
 
     truth = gn.truth if truth is None else truth
     par = gn.problem.parameters
@@ -356,7 +356,8 @@ def cmd_posterior(args, config) -> None:
     import xarray as xr
 
     from inverse.evaluator import SerialEvaluator
-    from inverse.gauss_newton import GNConfig, _Window
+    from inverse.gn.config import GNConfig
+    from inverse.gn.window import Window
     from inverse.replay import ReplayingEvaluator
     from problem.gn import build_gn, gn_run_config
     from problem.spec import IdentificationSpec, Observation
@@ -382,7 +383,7 @@ def cmd_posterior(args, config) -> None:
         t0 = time.perf_counter()
         covs, ratios = {}, {}
         for label, cfg in variants.items():
-            win = _Window(gn.problem, ev, cfg, np.arange(n))
+            win = Window(gn.problem, ev, cfg, np.arange(n))
             (s0,) = win.full_runs([theta], [q])
             J = win.jacobian(s0)
             covs[label], cv = win.posterior(s0, J)
@@ -450,7 +451,8 @@ def _central_columns(ev, theta: np.ndarray, h: float, value) -> list[np.ndarray]
 def cmd_jacobian(args, config) -> None:
     """Columns as GN computes them (restart variants) against full-run central differences."""
     from inverse.evaluator import SerialEvaluator
-    from inverse.gauss_newton import GNConfig, _Window
+    from inverse.gn.config import GNConfig
+    from inverse.gn.window import Window
     from inverse.replay import ReplayingEvaluator
 
     gn = _force_only_gn(args)
@@ -472,7 +474,7 @@ def cmd_jacobian(args, config) -> None:
         cols = _central_columns(ev, theta, h, lambda r: obs.predict(r, q0))
         jc = obs.whiten(np.column_stack(cols))
         for v in variants:
-            win = _Window(gn.problem, ev, GNConfig(**v), np.arange(n))
+            win = Window(gn.problem, ev, GNConfig(**v), np.arange(n))
             (s,) = win.full_runs([theta], [q0])
             j = win.jacobian(s)[:, :n]
             rel = np.linalg.norm(j - jc, axis=0) / np.linalg.norm(jc, axis=0)

@@ -1,6 +1,6 @@
 """Smoke run of the Gauss-Newton core on the FE forward (ca220-small, force only).
 
-Wires the FE problem (``problem.identification.build_problem``) to ``inverse.gauss_newton`` by hand,
+Wires the FE problem (``problem.identification.build_problem``) to ``inverse.gn`` by hand,
 the way the joining layer will: parameters from the layout, the reference as a record
 observation (filter = fem.signal.lowpass, noise weights for a raw std), the FE forward through a
 SerialEvaluator. Prints ErrorFc and the dropper errors before and after, counts and wall time.
@@ -77,9 +77,10 @@ def main() -> None:
 
     from fem.signal import lowpass
     from inverse.evaluator import SerialEvaluator
-    from inverse.gauss_newton import GNConfig, GNProblem
-    from inverse.gn_parameters import GNParameters
-    from inverse.gn_run import identify_gn
+    from inverse.gn.config import GNConfig
+    from inverse.gn.parameters import GNParameters
+    from inverse.gn.run import identify_gn
+    from inverse.gn.state import GNProblem
     from inverse.record_observation import RecordObservation
     from inverse.residuals import ObservationSet
     from problem.identification import build_problem

@@ -36,7 +36,7 @@ def main() -> None:
     import xarray as xr
 
     from inverse.evaluator import SerialEvaluator
-    from inverse.gauss_newton import _Window
+    from inverse.gn.window import Window
     from inverse.replay import ReplayingEvaluator
     from problem.gn import build_gn, gn_run_config
     from problem.spec import IdentificationSpec, Observation
@@ -48,7 +48,7 @@ def main() -> None:
     with xr.open_dataset(args.result) as ds:
         theta, q = ds.estimate.values[:n].copy(), ds.nuisance_estimate.values.copy()
     ev = ReplayingEvaluator(SerialEvaluator(gn.forward_factory.build()))
-    win = _Window(gn.problem, ev, gn_run_config({}), np.arange(n))
+    win = Window(gn.problem, ev, gn_run_config({}), np.arange(n))
     (s,) = win.full_runs([theta], [q])
     J = win.jacobian(s)
 

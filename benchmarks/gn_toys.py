@@ -21,8 +21,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from inverse.evaluator import EvalRequest, SerialEvaluator  # noqa: E402
 from inverse.force_residual import filter_noise, nyquist_step  # noqa: E402
-from inverse.gauss_newton import GNConfig, GNProblem, jacobian_at  # noqa: E402
-from inverse.gn_run import identify_gn  # noqa: E402
+from inverse.gn.config import GNConfig  # noqa: E402
+from inverse.gn.run import identify_gn  # noqa: E402
+from inverse.gn.state import GNProblem  # noqa: E402
+from inverse.gn.window import jacobian_at  # noqa: E402
 from inverse.record_observation import RecordObservation  # noqa: E402
 from inverse.residuals import ObservationSet  # noqa: E402
 from tests.support.gn_toys import (  # noqa: E402

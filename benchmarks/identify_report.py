@@ -30,7 +30,7 @@ import xarray as xr
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from inverse.gn_parameters import pair_mean_and_difference, twin_pairs  # noqa: E402
+from inverse.gn.parameters import pair_mean_and_difference, twin_pairs  # noqa: E402
 
 GROUPS = ("L_d", "H_mw", "H_sa", "Y_sa")
 

@@ -60,7 +60,9 @@ def child(args) -> None:
     from mpi4py import MPI
 
     from inverse.evaluator import EvalRequest
-    from inverse.gauss_newton import GNConfig, GNProblem, jacobian_at
+    from inverse.gn.config import GNConfig
+    from inverse.gn.state import GNProblem
+    from inverse.gn.window import jacobian_at
     from inverse.mpi_evaluator import MPIEvaluator, serve_forever
     from inverse.posterior import laplace_covariance
     from inverse.residuals import ObservationSet
@@ -195,7 +197,7 @@ def ask_cost(k_values) -> dict:
     """s of scikit-optimize ``ask(n_points=k)`` on a GP with 8 points (as benchmarks/scaling.py)."""
     import numpy as np
 
-    from inverse.bo import BOConfig, _make_optimizer
+    from inverse.bo.optimiser import BOConfig, _make_optimizer
 
     rng = np.random.default_rng(0)
     bounds = np.array([[-0.025, 0.025], [-0.025, 0.025]])

@@ -33,7 +33,7 @@ def child(args) -> None:
     import numpy as np
     from mpi4py import MPI
 
-    from inverse.bo import BOConfig, _make_optimizer
+    from inverse.bo.optimiser import BOConfig, _make_optimizer
     from inverse.evaluator import EvalRequest
     from inverse.mpi_evaluator import ForwardFactory, MPIEvaluator, serve_forever
 

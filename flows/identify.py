@@ -36,8 +36,8 @@ from prefect.cache_policies import NO_CACHE
 from common.errors import UserError
 from flows.context import current_ranks, make_evaluator, run_collective
 from flows.progress import CountingEvaluator, Progress, progress_path, schedule_sizes
-from inverse.identify import IdentifyConfig, UnitRecord
-from inverse.schedules import build_schedule
+from inverse.bo.identify import IdentifyConfig, UnitRecord
+from inverse.bo.schedules import build_schedule
 from problem.identification import Problem, build_problem, identify_problem
 from problem.spec import IdentificationSpec
 
@@ -205,7 +205,7 @@ def identify_flow(
     ----------
     spec : ``{"forward": {"case": ..., ...}, "observations": [{"kind": "force", "path": ...}],
         "algorithm": "A4", "spans": null}`` (:class:`problem.spec.IdentificationSpec`).
-    config : :class:`inverse.identify.IdentifyConfig` dict form.
+    config : :class:`inverse.bo.identify.IdentifyConfig` dict form.
     out : result netCDF (the resume journal is written beside it).
     batch_timeout : s a BO batch may take on the MPI ranks before it fails (None = no limit).
     max_evaluations : stop cleanly after this many evaluations (replayed ones included; BO).

@@ -2,7 +2,7 @@
 
 :func:`run_gn_identification` (called by :func:`flows.identify.identify_flow` for algorithm
 ``GN``) runs ``prepare-gauss-newton`` (the problem: records, survey, parameters), then one task
-run per step of :func:`inverse.gn_run.gn_steps`: ``static-window-03`` (surveys fitted
+run per step of :func:`inverse.gn.run.gn_steps`: ``static-window-03`` (surveys fitted
 first), ``window-03``, ``window-03-04``, ... and ``joint-posterior`` (one Jacobian over all
 parameters after several windows). Each window task returns, and shows in a markdown artifact,
 chi2/nu and the residual RMS per block before and after, simulations (full, restarted, static

@@ -1,7 +1,7 @@
 """A progress line for people: subproblem i of n, evaluations, best ErrorFc, ETA.
 
-:class:`Progress` listens to :func:`inverse.identify.identify`: it receives every finished
-:class:`~inverse.identify.SubproblemRecord`, emits a line about it and a progress line, and
+:class:`Progress` listens to :func:`inverse.bo.identify.identify`: it receives every finished
+:class:`~inverse.bo.identify.SubproblemRecord`, emits a line about it and a progress line, and
 rewrites a small progress file. The CLI and the Prefect flow use the same listener. No Prefect
 here.
 """
@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from inverse.bo.identify import SubproblemRecord
+from inverse.bo.schedules import Repeat, Schedule, Step
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
-from inverse.identify import SubproblemRecord
 from inverse.io import write_dataset_atomic
-from inverse.schedules import Repeat, Schedule, Step
 
 __all__ = ["CountingEvaluator", "Progress", "progress_path", "schedule_sizes", "format_duration"]
 

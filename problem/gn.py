@@ -2,9 +2,9 @@
 surveys) in one weighted least-squares objective with a Gaussian prior, and its posterior.
 
 :func:`build_gn` turns an :class:`~problem.spec.IdentificationSpec` (algorithm ``GN``) into the
-:class:`inverse.gauss_newton.GNProblem`, the forward factory (which also returns the survey
+:class:`inverse.gn.state.GNProblem`, the forward factory (which also returns the survey
 values of the static state) and the truth when the records are synthetic; :func:`run_gn` runs
-:func:`inverse.gn_run.identify_gn` and writes ``identify.nc`` (estimate, posterior std
+:func:`inverse.gn.run.identify_gn` and writes ``identify.nc`` (estimate, posterior std
 and covariance, identifiability, weakest directions, chi2/nu per block, at-bound flags).
 """
 
@@ -21,10 +21,11 @@ import numpy as np
 from common.errors import UserError
 from fem.signal import lowpass
 from fem.time_grid import time_grid
-from inverse.gauss_newton import GN_REVISION, GNConfig, GNProblem
-from inverse.gn_dataset import gn_dataset
-from inverse.gn_parameters import GNParameters
-from inverse.gn_run import identify_gn
+from inverse.gn.config import GN_REVISION, GNConfig
+from inverse.gn.dataset import gn_dataset
+from inverse.gn.parameters import GNParameters
+from inverse.gn.run import identify_gn
+from inverse.gn.state import GNProblem
 from inverse.io import write_dataset_atomic
 from inverse.mpi_evaluator import ForwardFactory
 from inverse.record_observation import RecordObservation
@@ -293,7 +294,7 @@ class BatchLog:
 
 
 def gn_run_config(config: dict | None) -> GNConfig:
-    """The :class:`~inverse.gauss_newton.GNConfig` of an identification config: its ``gn``
+    """The :class:`~inverse.gn.config.GNConfig` of an identification config: its ``gn``
     table over :data:`FE_GN_DEFAULTS` (what the FE model needs; every path takes these)."""
     return GNConfig.from_dict({**FE_GN_DEFAULTS, **(config or {}).get("gn", {})})
 
@@ -328,7 +329,7 @@ def write_gn_result(
 
 
 def run_gn(gn: GNSetup, evaluator, config: dict | None, out: str):
-    """Run Gauss-Newton and write ``out``; returns the :class:`inverse.gauss_newton.GNResult`."""
+    """Run Gauss-Newton and write ``out``; returns the :class:`inverse.gn.results.GNResult`."""
     cfg = gn_run_config(config)
     journal_dir, key = gn_journal(gn, cfg, out)
     log = BatchLog(evaluator)

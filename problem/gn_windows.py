@@ -1,10 +1,10 @@
-"""Gauss-Newton step by step: the plan of :func:`inverse.gn_run.identify_gn` as separate
+"""Gauss-Newton step by step: the plan of :func:`inverse.gn.run.identify_gn` as separate
 calls, so that a Prefect task can run each (``flows.identify_gn``).
 
-:func:`~inverse.gn_run.gn_steps` lists the steps of a run (``static-w0``, ... when surveys are
+:func:`~inverse.gn.run.gn_steps` lists the steps of a run (``static-w0``, ... when surveys are
 fitted first, ``lowpass-2Hz-w0``, ..., ``w0``, ``w1``, ..., and ``final``, the joint posterior
 over all parameters after several windows); :class:`GNWindowRun` runs them in order with
-:func:`~inverse.gn_run.solve_step` as ``identify_gn`` does, on the journals of
+:func:`~inverse.gn.run.solve_step` as ``identify_gn`` does, on the journals of
 :func:`problem.gn.run_gn` (same files, same keys: a windowed run replays a direct one and vice
 versa), and writes the same ``identify.nc``, with a record of each step. A step that fails
 leaves the run's state at the step's start; running the step again replays its journal. No
@@ -19,15 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import UserError
-from inverse.gauss_newton import (
-    GNProblem,
-    GNResult,
-    WindowResult,
-    align_nuisances,
-    gn_result,
-    joint_posterior,
-)
-from inverse.gn_run import GNStep, gn_steps, solve_step, step_journal, step_problem
+from inverse.gn.results import GNResult, WindowResult, gn_result
+from inverse.gn.run import GNStep, gn_steps, solve_step, step_journal, step_problem
+from inverse.gn.state import GNProblem
+from inverse.gn.window import align_nuisances, joint_posterior
 from inverse.posterior import block_fit
 from inverse.replay import EvaluationCounts, ReplayingEvaluator
 from inverse.residuals import ObservationSet
@@ -176,7 +171,7 @@ class GNWindowRun:
                 "stop_reason": "joint posterior"}  # fmt: skip
 
     def result(self) -> GNResult:
-        """The :class:`~inverse.gauss_newton.GNResult` of the finished steps (as identify_gn)."""
+        """The :class:`~inverse.gn.results.GNResult` of the finished steps (as identify_gn)."""
         problem = self.gn.problem
         par = problem.parameters
         if len(self.final_windows) + (self.joint is not None) != len(

@@ -3,7 +3,7 @@ geometry for several observation sets, and the greedy data worth of further surv
 
 Nothing is identified. At the geometry (the design, or an as-built one) the forward is run once
 per record speed and the whitened Jacobians are formed once (one batch through the evaluator,
-:func:`inverse.gauss_newton.jacobian_at`): one force (and contact-height) block per speed, from
+:func:`inverse.gn.window.jacobian_at`): one force (and contact-height) block per speed, from
 the same runs, and one survey block over the union of all survey points (static solves). Every
 observation set then takes its rows from these blocks, and its Laplace posterior is
 ``C = (J^T J + diag(1/s^2))^-1`` over the parameters and the nuisances of its records
@@ -29,8 +29,10 @@ from fem.signal import lowpass
 from fem.time_grid import time_grid
 from inverse.data_worth import greedy_data_worth
 from inverse.evaluator import EvalRequest
-from inverse.gauss_newton import GNConfig, GNProblem, jacobian_at
-from inverse.gn_parameters import GNParameters
+from inverse.gn.config import GNConfig
+from inverse.gn.parameters import GNParameters
+from inverse.gn.state import GNProblem
+from inverse.gn.window import jacobian_at
 from inverse.mpi_evaluator import ForwardFactory
 from inverse.posterior import identifiability, laplace_covariance
 from inverse.record_observation import NUISANCE_DEFAULTS, RecordObservation

@@ -16,10 +16,10 @@ import numpy as np
 from common.errors import UserError
 from fem.case import Case
 from fem.time_grid import time_grid
+from inverse.bo.schedules import ALGORITHMS
 from inverse.layout import ParameterLayout
 from inverse.mpi_evaluator import ForwardFactory
 from inverse.reference import Reference, load_reference
-from inverse.schedules import ALGORITHMS
 from problem.forward import sample_grid
 from problem.parameters import layout_for
 from problem.record_header import read_record_header
@@ -152,9 +152,9 @@ def identify_problem(
     on_subproblem=None,
     unit_runner=None,
 ):
-    """Run :func:`inverse.identify.identify` on ``problem`` with ``evaluator``; the result
+    """Run :func:`inverse.bo.identify.identify` on ``problem`` with ``evaluator``; the result
     carries ``max_abs_error_m`` when the truth is known (synthetic reference)."""
-    from inverse.identify import identify
+    from inverse.bo.identify import identify
 
     config = dict(config or {})
     config.setdefault("restart_margin", DEFAULT_RESTART_MARGIN_M)

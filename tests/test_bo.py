@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from common.errors import UserError
-from inverse.bo import BOConfig, optimise_subproblem
+from inverse.bo.optimiser import BOConfig, optimise_subproblem
 
 OPT = np.array([0.011, -0.007])
 B = np.array([[-0.025, 0.025], [-0.025, 0.025]])
@@ -87,7 +87,7 @@ def test_limits_and_config_errors():
 
 
 def test_trust_region_shrinks_and_widens():
-    from inverse.bo import next_trust_radius, trust_box
+    from inverse.bo.optimiser import next_trust_radius, trust_box
 
     cfg = BOConfig(trust_shrink=0.25, trust_expand=3.0, trust_min=1e-3)
     c = np.array([0.02, -0.01])

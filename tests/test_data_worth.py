@@ -6,8 +6,9 @@ import numpy as np
 
 from inverse.data_worth import greedy_data_worth, posterior_with
 from inverse.evaluator import SerialEvaluator
-from inverse.gauss_newton import GNProblem, jacobian_at
-from inverse.gn_run import identify_gn
+from inverse.gn.run import identify_gn
+from inverse.gn.state import GNProblem
+from inverse.gn.window import jacobian_at
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.survey import Survey, SurveyObservation

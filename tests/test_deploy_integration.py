@@ -75,7 +75,7 @@ def test_prefect_yaml_entrypoints_exist():
     import yaml
 
     from fem.case import builtin_case_names
-    from inverse.gauss_newton import GNConfig
+    from inverse.gn.config import GNConfig
     from inverse.mpi_evaluator import load_target
     from problem.spec import ForwardSpec, IdentificationSpec
 

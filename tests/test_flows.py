@@ -15,7 +15,7 @@ import pytest
 
 from common.errors import UserError
 from flows.progress import Progress, format_duration, schedule_sizes
-from inverse.identify import SubproblemRecord
+from inverse.bo.identify import SubproblemRecord
 from tests.conftest import FAST_TOY_CONFIG as FAST
 from tests.conftest import FE_TINY_CONFIG, fe_spec
 
@@ -223,7 +223,7 @@ def test_progress_line_and_eta():
 
 
 def test_schedule_sizes_of_toy():
-    from inverse.schedules import ScheduleConfig, build_schedule
+    from inverse.bo.schedules import ScheduleConfig, build_schedule
     from tests.support.toy_factory import toy_problem
 
     lay = toy_problem().layout

@@ -8,8 +8,8 @@ import pytest
 from common.errors import UserError
 from inverse.evaluator import SerialEvaluator
 from inverse.force_residual import check_records_cover, filter_noise, force_block, nyquist_step
-from inverse.gauss_newton import GNProblem
-from inverse.gn_run import identify_gn
+from inverse.gn.run import identify_gn
+from inverse.gn.state import GNProblem
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from tests.support.gn_toys import (

@@ -9,8 +9,11 @@ import pytest
 from common.errors import UserError
 from inverse.evaluator import ForwardResult, SerialEvaluator
 from inverse.force_residual import filter_noise
-from inverse.gauss_newton import GNConfig, GNProblem, _parabola_shrink, jacobian_at
-from inverse.gn_run import identify_gn
+from inverse.gn.config import GNConfig
+from inverse.gn.descent import parabola_shrink
+from inverse.gn.run import identify_gn
+from inverse.gn.state import GNProblem
+from inverse.gn.window import jacobian_at
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.survey import Survey, SurveyObservation
@@ -289,7 +292,7 @@ def test_bad_config_is_a_user_error():
 def test_result_dataset_has_units_and_round_trips(tmp_path):
     import xarray as xr
 
-    from inverse.gn_dataset import gn_dataset
+    from inverse.gn.dataset import gn_dataset
 
     par = dropper_parameters(n_spans=1)
     x = model_grid(110.0)
@@ -320,7 +323,7 @@ def test_result_dataset_has_units_and_round_trips(tmp_path):
 
 
 def test_windows_pairs_and_parameter_checks():
-    from inverse.gn_parameters import GNParameters, twin_pairs, windows_of
+    from inverse.gn.parameters import GNParameters, twin_pairs, windows_of
 
     assert windows_of([8, 9, 10, 11, 12], 2, 1) == [(8, 9), (9, 10), (10, 11), (11, 12)]
     assert windows_of([8, 9, 10, 11, 12], 3, 0) == [(8, 9, 10), (11, 12)]
@@ -358,7 +361,7 @@ def test_replay_refuses_a_journal_of_another_run(tmp_path):
 def test_parameters_from_a_layout_and_span_restarts():
     from types import SimpleNamespace
 
-    from inverse.gn_parameters import GNParameters
+    from inverse.gn.parameters import GNParameters
 
     P = SimpleNamespace
     layout = P(parameters=[
@@ -523,10 +526,10 @@ def test_measured_curvature_is_the_exact_hessian_of_a_nonlinear_toy():
 
 def test_parabola_shrink_is_the_minimum_of_the_interpolating_parabola():
     # Phi(a) = 1 - 2a + 3a^2: slope -2 at 0, Phi(1) = 2, minimum at a = 1/3
-    assert _parabola_shrink(-2.0, 1.0, 2.0) == pytest.approx(1.0 / 3.0)
-    assert _parabola_shrink(-2.0, 1.0, 100.0) == 0.1  # a blow-up: the shortest allowed
-    assert _parabola_shrink(-2.0, 1.0, np.inf) == 0.1
-    assert _parabola_shrink(-2.0, 1.0, -1.5) == 0.5  # no curvature seen: half the step
+    assert parabola_shrink(-2.0, 1.0, 2.0) == pytest.approx(1.0 / 3.0)
+    assert parabola_shrink(-2.0, 1.0, 100.0) == 0.1  # a blow-up: the shortest allowed
+    assert parabola_shrink(-2.0, 1.0, np.inf) == 0.1
+    assert parabola_shrink(-2.0, 1.0, -1.5) == 0.5  # no curvature seen: half the step
 
 
 def test_damping_follows_the_trust_radius_updates():
@@ -551,11 +554,11 @@ def test_damping_follows_the_trust_radius_updates():
 def test_a_descent_with_grown_damping_tries_the_gauss_newton_step_before_it_stops(monkeypatch):
     """A trial that stalls at a damping above lambda0 is followed by one at lambda0 (from the
     same state); only when that one stalls too does the descent end."""
-    from inverse.gauss_newton import _Window
+    from inverse.gn.window import Window
 
     par, toy, truth, obs = _noise_free_causal(0.3, 11, 0.02)
     cfg = GNConfig(swap_trials=False, polish_directions=0, lambda0=1e-3)
-    real_trial = _Window.trial
+    real_trial = Window.trial
     seen = []
 
     def trial(self, s, J, lam, stats):
@@ -567,7 +570,7 @@ def test_a_descent_with_grown_damping_tries_the_gauss_newton_step_before_it_stop
             return s, lam, "ftol"  # predicted too little at this damping
         return real_trial(self, s, J, lam, stats)
 
-    monkeypatch.setattr(_Window, "trial", trial)
+    monkeypatch.setattr(Window, "trial", trial)
     res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=cfg)
     assert seen[:3] == [cfg.lambda0, 100 * cfg.lambda0, cfg.lambda0]
     assert res.windows[0].accepted_steps >= 2  # the step from lambda0 was taken
@@ -599,7 +602,7 @@ def test_multistart_trigger_reads_each_block_not_the_pooled_chi2():
     39.25 under noise alone) does not; at 2.89 per point (46.2) it does."""
     from types import SimpleNamespace
 
-    from inverse.gauss_newton import _Window
+    from inverse.gn.window import Window
     from inverse.replay import ReplayingEvaluator
 
     par = dropper_parameters(n_spans=1, positions=4)
@@ -609,7 +612,7 @@ def test_multistart_trigger_reads_each_block_not_the_pooled_chi2():
     b = RecordObservation("b", x, x, toy.base, (5.0, 25.0), SPEED, DT, 2.0, estimate=())
     obs = ObservationSet([a, b])
     assert [s.stop - s.start for s in obs.block_slices] == [55, 16]
-    win = _Window(
+    win = Window(
         GNProblem(par, obs), ReplayingEvaluator(SerialEvaluator(toy)),
         GNConfig(multistart_chi2=2.0), np.arange(len(par)),
     )  # fmt: skip

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from inverse.evaluator import SerialEvaluator
-from inverse.gauss_newton import GNProblem
-from inverse.gn_run import identify_gn
+from inverse.gn.run import identify_gn
+from inverse.gn.state import GNProblem
 from inverse.mpi_evaluator import ForwardFactory, mpi_evaluator
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet

@@ -6,7 +6,7 @@ import numpy as np
 
 from common.lowpass import lowpass
 from inverse.evaluator import ForwardResult
-from inverse.gn_continuation import low_passed_observations
+from inverse.gn.continuation import low_passed_observations
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from tests.support.gn_toys import DT, SPEED, butter_lowpass, model_grid

@@ -1,13 +1,14 @@
-"""The pair-mean reparametrisation of Gauss-Newton (``inverse.gn_ties``) and its stage."""
+"""The pair-mean reparametrisation of Gauss-Newton (``inverse.gn.ties``) and its stage."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from inverse.evaluator import EvalRequest, SerialEvaluator
-from inverse.gauss_newton import GNConfig, GNProblem
-from inverse.gn_run import identify_gn
-from inverse.gn_ties import TiedEvaluator, pair_tie
+from inverse.gn.config import GNConfig
+from inverse.gn.run import identify_gn
+from inverse.gn.state import GNProblem
+from inverse.gn.ties import TiedEvaluator, pair_tie
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from tests.support.gn_toys import DT, SPEED, LinearToy, dropper_parameters, model_grid
@@ -73,7 +74,7 @@ def test_pair_mean_stage_ends_at_the_same_linear_least_squares_solution():
 
 
 def test_swap_candidates_are_runs_of_consecutive_pairs_and_the_mirror_image():
-    from inverse.gauss_newton import _Window
+    from inverse.gn.window import Window
     from inverse.replay import ReplayingEvaluator
 
     par = dropper_parameters(n_spans=1, positions=4)  # 4 pairs
@@ -85,7 +86,7 @@ def test_swap_candidates_are_runs_of_consecutive_pairs_and_the_mirror_image():
     theta = np.array([0.01, -0.01, 0.004, 0.0, -0.02, 0.02, 0.003, 0.006])
     for length, n_blocks in ((8, 10), (2, 7 + 1), (1, 4 + 1)):  # runs (+ the mirror image)
         cfg = GNConfig(swap_block_length=length)
-        win = _Window(prob, ReplayingEvaluator(SerialEvaluator(toy)), cfg, np.arange(8))
+        win = Window(prob, ReplayingEvaluator(SerialEvaluator(toy)), cfg, np.arange(8))
         (s,) = win.full_runs([theta], [np.zeros(0)])
         _, n, ranked = win.swap_trial(s)
         assert n >= n_blocks and len(ranked) == n_blocks
@@ -99,7 +100,7 @@ def test_multistart_starts_are_ranked_by_the_refit_the_relabelled_jacobian_predi
     """With the incumbent's Jacobian, the candidates after the mirror image are ordered by the
     Phi of a Gauss-Newton step from each, with the swapped pairs' columns exchanged: the least
     squares minimum computed here independently (lambda0 tiny, no bound active)."""
-    from inverse.gauss_newton import _Window
+    from inverse.gn.window import Window
     from inverse.replay import ReplayingEvaluator
 
     par = dropper_parameters(n_spans=1, positions=4)
@@ -110,7 +111,7 @@ def test_multistart_starts_are_ranked_by_the_refit_the_relabelled_jacobian_predi
     obs = RecordObservation("ref", x, x, force, (5.0, 75.0), SPEED, DT, 2.0, estimate=())
     prob = GNProblem(par, ObservationSet([obs]))
     cfg = GNConfig(lambda0=1e-12)
-    win = _Window(prob, ReplayingEvaluator(SerialEvaluator(toy)), cfg, np.arange(8))
+    win = Window(prob, ReplayingEvaluator(SerialEvaluator(toy)), cfg, np.arange(8))
     start = truth.reshape(4, 2)[:, ::-1].reshape(-1) * 0.5  # labels exchanged, halved
     (s,) = win.full_runs([start], [np.zeros(0)])
     J = win.jacobian(s)

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from inverse.evaluator import SerialEvaluator
-from inverse.gauss_newton import GNConfig, GNProblem
-from inverse.gn_run import identify_gn
+from inverse.gn.config import GNConfig
+from inverse.gn.run import identify_gn
+from inverse.gn.state import GNProblem
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.survey import Survey, SurveyObservation

@@ -9,8 +9,8 @@ import pytest
 import xarray as xr
 
 from common.errors import UserError
+from inverse.bo.identify import identify
 from inverse.evaluator import EvalRequest, SerialEvaluator
-from inverse.identify import identify
 from inverse.objective import error_fc, windows_for
 from inverse.reference import Reference
 from problem.parameters import as_built_reference, layout_for

@@ -112,3 +112,17 @@ def test_no_world_communicator_in_library_code(pkg):
         uses = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.Attribute)
                 and n.attr == "COMM_WORLD"]  # fmt: skip
         assert not uses, f"{f.relative_to(ROOT)}: MPI.COMM_WORLD at lines {uses}"
+
+
+def test_subpackages_are_seen_and_keep_their_layer():
+    # the identification's subpackages are walked like the flat modules
+    assert {"inverse.gn.window", "inverse.gn.run", "inverse.bo.identify"} <= set(MODULES)
+    assert "inverse.gn.state" in GRAPH["inverse.gn.window"]
+
+
+@pytest.mark.parametrize("pkg", ["inverse"])
+def test_no_module_above_600_lines(pkg):
+    """One concept per module: a module past 600 lines holds several."""
+    for f in sorted((ROOT / pkg).rglob("*.py")):
+        n = len(f.read_text().splitlines())
+        assert n <= 600, f"{f.relative_to(ROOT)}: {n} lines"

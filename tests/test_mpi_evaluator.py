@@ -71,7 +71,7 @@ def test_batch_equals_serial_bitwise(pcomm):
 
 
 def test_a4_run_equals_serial(pcomm, tmp_path):
-    from inverse.identify import identify
+    from inverse.bo.identify import identify
 
     prob = _problem()
     with mpi_evaluator(pcomm, prob.forward_factory, timeout=60) as ev:
@@ -133,7 +133,7 @@ def test_hung_worker_times_out_naming_rank(pcomm, tmp_path):
 
 def test_failed_run_resumes_to_same_answer(pcomm, tmp_path):
     """A rank that raises mid-run fails identify cleanly; the rerun replays and ends the same."""
-    from inverse.identify import identify
+    from inverse.bo.identify import identify
 
     size = pcomm.Get_size()
     marker = _shared_path(pcomm, tmp_path, "fail-mid-run")

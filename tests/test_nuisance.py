@@ -7,8 +7,8 @@ import pytest
 
 from common.errors import UserError
 from inverse.evaluator import SerialEvaluator
-from inverse.gauss_newton import GNProblem
-from inverse.gn_run import identify_gn
+from inverse.gn.run import identify_gn
+from inverse.gn.state import GNProblem
 from inverse.nuisance import alignment_jacobian, check_speed_variation, sample_aligned
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from common.errors import UserError
-from inverse.schedules import Repeat, ScheduleConfig, Step, build_schedule
+from inverse.bo.schedules import Repeat, ScheduleConfig, Step, build_schedule
 from problem.parameters import layout_for
 from tests.support.toy import ca220_case as ca220
 

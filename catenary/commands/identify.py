@@ -9,8 +9,8 @@ from pathlib import Path
 from catenary.commands.common import add_case, add_modes, forward_spec, world
 from common.errors import UserError
 from flows.progress import Progress, progress_path, schedule_sizes
-from inverse.identify import IdentifyConfig
-from inverse.schedules import ALGORITHMS, build_schedule
+from inverse.bo.identify import IdentifyConfig
+from inverse.bo.schedules import ALGORITHMS, build_schedule
 from problem.identification import build_problem, identify_problem
 from problem.runs import parse_range
 from problem.setup import build_setup, shared_setup
@@ -94,7 +94,7 @@ def identify_config(args) -> dict:
                 except ValueError:
                     msg = f"--window: a number of spans or 'all', got {args.window!r}"
                     raise UserError(msg) from None
-        from inverse.gauss_newton import GNConfig
+        from inverse.gn.config import GNConfig
 
         try:
             GNConfig.from_dict(gn)
@@ -112,7 +112,7 @@ def run_identify(spec: IdentificationSpec, config: dict, out: str, comm, *, mpi=
                  flow=False, max_evaluations=None, emit=print, gn_options=None):  # fmt: skip
     """Serial, on the MPI ranks of ``comm`` (``mpi``) or as a Prefect flow (``flow``).
 
-    Returns the :class:`~inverse.identify.IdentifyResult` (or the flow's summary dict) on
+    Returns the :class:`~inverse.bo.identify.IdentifyResult` (or the flow's summary dict) on
     rank 0, None on the other ranks."""
     from inverse.evaluator import SerialEvaluator
     from inverse.mpi_evaluator import mpi_evaluator, serve_forever, shutdown_workers
@@ -194,7 +194,7 @@ class GNOutcome:
     """A finished Gauss-Newton run: the problem, the result, the result file."""
 
     gn: object  # problem.gn.GNSetup
-    result: object  # inverse.gauss_newton.GNResult
+    result: object  # inverse.gn.results.GNResult
     out: str
 
     def report(self) -> str:

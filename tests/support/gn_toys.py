@@ -17,7 +17,7 @@ import numpy as np
 
 from common.lowpass import lowpass
 from inverse.evaluator import EvalRequest, ForwardResult
-from inverse.gn_parameters import GNParameters, twin_pairs
+from inverse.gn.parameters import GNParameters, twin_pairs
 
 SPEED = 192.0 / 3.6  # m/s
 DT = 2e-3  # s

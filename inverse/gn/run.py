@@ -1,13 +1,13 @@
 """A whole Gauss-Newton run: its plan of steps and :func:`identify_gn`, which runs them.
 
 A run is a list of steps (:func:`gn_steps`), each a call of
-:func:`inverse.gauss_newton.solve_window` (or of the alignment, or of the joint posterior):
+:func:`inverse.gn.window.solve_window` (or of the alignment, or of the joint posterior):
 
 - ``static-w0``, ``static-w1``, ... : the static data (surveys) alone, window by window, when
   static and dynamic data are fitted together (``GNConfig.static_first``);
 - ``align`` : the records' nuisances alone at the start geometry (``GNConfig.align_first``);
 - ``lowpass-2Hz-w0``, ... : frequency continuation, the force records low-passed at each cutoff
-  (:mod:`inverse.gn_continuation`); ``pairs-w0``, ... : every twin pair tied to its mean
+  (:mod:`inverse.gn.continuation`); ``pairs-w0``, ... : every twin pair tied to its mean
   (``GNConfig.pair_means_first``, which ties the low-pass steps too);
 - ``w0``, ``w1``, ... : all data, window by window;
 - ``final`` : one Jacobian over all parameters at the solution, when there are several windows.
@@ -25,19 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from inverse.evaluator import Evaluator
-from inverse.gauss_newton import (
-    GNConfig,
-    GNProblem,
-    GNResult,
-    WindowResult,
-    align_nuisances,
-    gn_result,
-    joint_posterior,
-    solve_window,
-)
-from inverse.gn_continuation import continuation_cutoffs, low_passed_observations
-from inverse.gn_parameters import windows_of
-from inverse.gn_ties import TiedEvaluator, pair_tie
+from inverse.gn.config import GNConfig
+from inverse.gn.continuation import continuation_cutoffs, low_passed_observations
+from inverse.gn.parameters import windows_of
+from inverse.gn.results import GNResult, WindowResult, gn_result
+from inverse.gn.state import GNProblem
+from inverse.gn.ties import TiedEvaluator, pair_tie
+from inverse.gn.window import align_nuisances, joint_posterior, solve_window
 from inverse.replay import ReplayingEvaluator
 from inverse.residuals import ObservationSet
 from inverse.store import Journal, run_key

@@ -14,8 +14,9 @@ import re
 import numpy as np
 import xarray as xr
 
-from inverse.gauss_newton import GNProblem, GNResult
-from inverse.gn_parameters import pair_mean_and_difference
+from inverse.gn.parameters import pair_mean_and_difference
+from inverse.gn.results import GNResult
+from inverse.gn.state import GNProblem
 
 __all__ = ["gn_dataset"]
 

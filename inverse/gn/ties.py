@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
-from inverse.gn_parameters import GNParameters
+from inverse.gn.parameters import GNParameters
 
 __all__ = ["PairTie", "TiedEvaluator", "pair_tie"]
 

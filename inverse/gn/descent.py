@@ -1,0 +1,129 @@
+"""The trust-radius descent of a window: projected Levenberg-Marquardt steps on the free
+variables, the damping following a trust radius (MINPACK's updates)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from inverse.gn.state import State, WindowBase
+
+__all__ = ["Descent", "parabola_shrink"]
+
+
+def parabola_shrink(slope: float, phi0: float, phi1: float) -> float:
+    """Length factor in [0.1, 0.5] of the next step after a poor one: the minimum of the
+    parabola with value ``phi0`` and slope ``slope`` (< 0) at 0 and value ``phi1`` at 1."""
+    if not np.isfinite(phi1):
+        return 0.1
+    curvature = phi1 - phi0 - slope
+    if slope >= 0 or curvature <= 0:
+        return 0.5
+    return float(np.clip(-0.5 * slope / curvature, 0.1, 0.5))
+
+
+class Descent(WindowBase):
+    """Damped steps from a state: the step as a function of the damping, its length, the
+    damping of a given length, and the trial loop that accepts or rejects by a full run."""
+
+    def _steps(self, s: State, J: np.ndarray):
+        """The projected LM step as a function of the damping ``lam``, for one state and
+        Jacobian: ``at(lam) -> (dz, predicted decrease of Phi, slope)``, slope = dPhi/dalpha
+        at alpha = 0 along ``dz`` (of the linear model; negative)."""
+        z = self.z_of(s)
+        A = np.vstack([J, np.diag(1.0 / self.scale)])
+        b = np.concatenate([s.residual_w, (z - self.mean) / self.scale])
+        g = A.T @ b
+        H = A.T @ A
+        tol = 1e-12 * (self.hi - self.lo)
+        held = ((z <= self.lo + tol) & (g > 0)) | ((z >= self.hi - tol) & (g < 0))
+        f = ~held
+        Hf = H[np.ix_(f, f)]
+        d = np.diag(np.diag(Hf))
+
+        def at(lam: float) -> tuple[np.ndarray, float, float]:
+            dz = np.zeros_like(z)
+            if f.any():
+                dz[f] = np.linalg.solve(Hf + lam * d, -g[f])
+            if self.cfg.max_step is not None:
+                longest = np.max(np.abs(dz) / self.scale)
+                if longest > self.cfg.max_step:
+                    dz *= self.cfg.max_step / longest
+            dz = np.clip(z + dz, self.lo, self.hi) - z
+            Adz = A @ dz
+            predicted = float(b @ b - np.sum((b + Adz) ** 2))
+            return dz, predicted, float(2.0 * b @ Adz)
+
+        return at
+
+    def length(self, dz: np.ndarray) -> float:
+        """Step length in prior-std units (2-norm)."""
+        return float(np.linalg.norm(dz / self.scale))
+
+    def damping_for_length(self, steps, lam: float, target: float) -> float:
+        """The damping whose step is ``target`` long (prior-std units): the trust radius of a
+        Levenberg-Marquardt step, found by bisection in log(lambda) above ``lam``."""
+        lo = max(lam, 1e-9)
+        hi = lo
+        for _ in range(60):
+            hi *= 10.0
+            if self.length(steps(hi)[0]) <= target:
+                break
+        for _ in range(40):
+            mid = np.sqrt(lo * hi)
+            if self.length(steps(mid)[0]) > target:
+                lo = mid
+            else:
+                hi = mid
+            if hi / lo < 1.05:
+                break
+        return hi
+
+    def enough(self, s: State) -> float:
+        """Smallest decrease of Phi worth another step at ``s``."""
+        return max(self.cfg.ftol * s.objective, self.cfg.chi2_tol)
+
+    def trial(self, s: State, J: np.ndarray, lam: float, stats: dict):
+        """Damped steps from ``s`` until one lowers Phi: ``(state, lam, stalled)``.
+
+        ``stalled`` is None with an accepted state, else why no step was taken: ``"xtol"``
+        (step too short), ``"ftol"`` (predicted decrease too small), ``"no_decrease"``
+        (``max_rejections`` trial runs in a row did not lower Phi).
+
+        The damping follows a trust radius, as MINPACK's ``lmder`` does (Moré 1978): after a
+        step whose gain ratio rho (actual / predicted decrease) is at least 0.75 the radius
+        doubles (lambda halves); between 0.25 and 0.75 it is kept; below 0.25, and after a
+        rejected step, the next step is as long as the minimum of the parabola through Phi at
+        0 (value and slope) and at the trial, between 0.1 and 0.5 of the step's length. The
+        fixed growth of lambda after a rejection (x2, then x4, ...) took two rejections on
+        average to reach a step the forward accepts (session 6).
+        """
+        steps = self._steps(s, J)
+        for _ in range(self.cfg.max_rejections):
+            dz, predicted, slope = steps(lam)
+            if self.length(dz) < self.cfg.xtol:
+                return s, lam, "xtol"
+            if predicted < self.enough(s):
+                return s, lam, "ftol"
+            th, q = self.split(s, self.z_of(s) + dz)
+            if np.array_equal(th, s.theta):  # only nuisances moved: no simulation needed
+                t = State(self.p, th, q, s.result)
+            else:
+                (t,) = self.full_runs([th], [q])
+            rho = (s.objective - t.objective) / predicted
+            stats["history"].append(
+                {"objective": s.objective, "trial": t.objective, "lambda": lam, "rho": rho}
+            )
+            accepted = rho > 1e-4 and np.isfinite(t.objective)
+            if accepted and rho >= 0.75:
+                lam_next = 0.5 * lam
+            elif accepted and rho >= 0.25:
+                lam_next = lam
+            else:
+                shrink = parabola_shrink(slope, s.objective, t.objective)
+                lam_next = self.damping_for_length(steps, lam, shrink * self.length(dz))
+            if accepted:
+                stats["accepted"] += 1
+                return t, lam_next, None
+            stats["rejected"] += 1
+            lam = lam_next
+        return s, lam, "no_decrease"

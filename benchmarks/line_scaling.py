@@ -86,8 +86,8 @@ def timed_runner(costs: dict[str, SectionCost], t_origin: float):
 
     def runner(name: str, spec: dict, config: dict, out: str) -> dict:
         from flows.basis import collective_basis
-        from problem.gn import build_gn
-        from problem.gn_windows import GNWindowRun
+        from inverse.gn.run import GNRun
+        from problem.gn import build_gn, gn_journal, gn_run_config, write_gn_result
 
         cost = costs.setdefault(name, SectionCost(name))
         cost.start = time.perf_counter() - t_origin
@@ -98,12 +98,15 @@ def timed_runner(costs: dict[str, SectionCost], t_origin: float):
         cost.basis = time.perf_counter() - t0
         t0 = time.perf_counter()
         gn = build_gn(spec)
-        run = GNWindowRun(gn, _TimedEvaluator(gn.forward_factory.build(), cost), config, out)
-        for step in run.steps:
-            run.run_step(step)
+        cfg = gn_run_config(config)
+        journal_dir, key = gn_journal(gn, cfg, out)
+        run = GNRun(gn.problem, _TimedEvaluator(gn.forward_factory.build(), cost), cfg,
+                    journal_dir, key)  # fmt: skip
+        run.run()
         cost.identification = time.perf_counter() - t0
         t0 = time.perf_counter()
-        result = run.finish()
+        result = run.result()
+        write_gn_result(gn, result, cfg, key, out)
         cost.io = time.perf_counter() - t0
         cost.counts = result.counts.to_dict()
         cost.end = time.perf_counter() - t_origin

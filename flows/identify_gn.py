@@ -1,12 +1,13 @@
 """The Gauss-Newton identification as Prefect task runs (rank 0 only imports this).
 
 :func:`run_gn_identification` (called by :func:`flows.identify.identify_flow` for algorithm
-``GN``) runs ``prepare-gauss-newton`` (the problem: records, survey, parameters), then one task
-run per step of :func:`inverse.gn.run.gn_steps`: ``static-window-03`` (surveys fitted
-first), ``window-03``, ``window-03-04``, ... and ``joint-posterior`` (one Jacobian over all
-parameters after several windows). Each window task returns, and shows in a markdown artifact,
-chi2/nu and the residual RMS per block before and after, simulations (full, restarted, static
-solves, replayed), wall time and the parameters it changed. A failed window task is retried and
+``GN``) runs ``prepare-gauss-newton`` (the problem: records, survey, parameters), then
+:func:`problem.gn.run_gn` with a step hook that makes each step of
+:func:`inverse.gn.plan.gn_steps` a task run: ``static-window-03`` (surveys fitted first),
+``window-03``, ``window-03-04``, ... and ``joint-posterior`` (one Jacobian over all parameters
+after several windows). Each window task returns, and shows in a markdown artifact, chi2/nu
+and the residual RMS per block before and after, simulations (full, restarted, static solves,
+replayed), wall time and the parameters it changed. A failed window task is retried and
 replays its window journal (the journals of ``catenary identify --algorithm GN``: a flow run
 and a direct run continue each other). Jacobian batches go across the flow's MPI ranks.
 """
@@ -22,8 +23,8 @@ from prefect.artifacts import create_markdown_artifact
 from prefect.cache_policies import NO_CACHE
 
 from flows.context import make_evaluator
-from problem.gn import GNSetup, build_gn
-from problem.gn_windows import GNStep, GNWindowRun
+from inverse.gn.plan import GNStep
+from problem.gn import GNSetup, build_gn, run_gn
 
 __all__ = ["prepare_gn", "run_gn_identification", "step_markdown"]
 
@@ -49,7 +50,7 @@ def prepare_gn(spec: dict, gn_options: dict | None = None) -> GNSetup:
 
 
 def step_markdown(r: dict) -> str:
-    """The markdown table of a step record (:meth:`GNWindowRun.run_step`)."""
+    """The markdown table of a step record (:meth:`inverse.gn.run.GNRun.run_step`)."""
     rows = [
         f"| {name} | {b:.4g} | {a:.4g} | {rb:.4g} | {ra:.4g} |"
         for name, b, a, rb, ra in zip(
@@ -82,9 +83,11 @@ def _slug(name: str) -> str:
     return name.replace(" ", "-").replace(".", "-").lower()
 
 
-def _step_task(run: GNWindowRun, step: GNStep) -> dict:
+def _step_task(step: GNStep, attempt) -> dict:
+    """Run a step as a task run (retried: each attempt replays the step's journal)."""
+
     def body() -> dict:
-        record = run.run_step(step)
+        record = attempt()
         create_markdown_artifact(
             markdown=step_markdown(record), key=_slug(step.task_name),
             description=f"{step.task_name}: chi2/nu and residual RMS before/after, simulations",
@@ -133,17 +136,19 @@ def run_gn_identification(
     t0 = time.perf_counter()
     gn = prepare_gn(spec, gn_options)
     ev = make_evaluator(gn.forward_factory, batch_timeout)
-    run = GNWindowRun(gn, ev, config, out)
     records = []
-    for step in run.steps:
-        r = _step_task(run, step)
+
+    def step_runner(step: GNStep, attempt) -> dict:
+        r = _step_task(step, attempt)
         records.append(r)
         logger.info(
             "%s: chi2/nu %.4g -> %.4g, %d simulations, %d static solves, %.1f s",
             r["name"], r["before"]["chi2_per_nu"], r["after"]["chi2_per_nu"],
             r["counts"]["simulations"], r["counts"]["static_solves"], r["wall_time"],
         )  # fmt: skip
-    result = run.finish()
+        return r
+
+    result = run_gn(gn, ev, config, out, step_runner)
     n = len(gn.layout)
     counts = result.counts.to_dict()
     summary = {

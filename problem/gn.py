@@ -24,7 +24,7 @@ from fem.time_grid import time_grid
 from inverse.gn.config import GN_REVISION, GNConfig
 from inverse.gn.dataset import gn_dataset
 from inverse.gn.parameters import GNParameters
-from inverse.gn.run import identify_gn
+from inverse.gn.run import StepRunner, identify_gn
 from inverse.gn.state import GNProblem
 from inverse.io import write_dataset_atomic
 from inverse.mpi_evaluator import ForwardFactory
@@ -328,11 +328,18 @@ def write_gn_result(
     write_dataset_atomic(ds, Path(out))
 
 
-def run_gn(gn: GNSetup, evaluator, config: dict | None, out: str):
-    """Run Gauss-Newton and write ``out``; returns the :class:`inverse.gn.results.GNResult`."""
+def run_gn(
+    gn: GNSetup, evaluator, config: dict | None, out: str, step_runner: StepRunner | None = None
+):
+    """Run Gauss-Newton and write ``out``; returns the :class:`inverse.gn.results.GNResult`.
+
+    step_runner : the step hook of :func:`inverse.gn.run.identify_gn` (the Prefect flow makes
+    each step a task run); the journals are those of every run of ``gn`` with this config.
+    """
     cfg = gn_run_config(config)
     journal_dir, key = gn_journal(gn, cfg, out)
     log = BatchLog(evaluator)
-    result = identify_gn(gn.problem, log, config=cfg, journal_dir=journal_dir, key=key)
+    result = identify_gn(gn.problem, log, config=cfg, journal_dir=journal_dir, key=key,
+                         step_runner=step_runner)  # fmt: skip
     write_gn_result(gn, result, cfg, key, out, log)
     return result

@@ -1,7 +1,7 @@
-"""Gauss-Newton step by step (problem.gn_windows, what the identify flow runs as task runs) on a
-toy forward: the steps and their names, the result equal to identify_gn's bit for bit (static
-stage, windows, joint posterior), the journals shared with identify_gn, and a failed step that
-is run again replaying its journal."""
+"""Gauss-Newton step by step (inverse.gn.run.GNRun, whose steps the identify flow runs as task
+runs) on a toy forward: the steps and their names, the result equal to identify_gn's bit for bit
+(static stage, windows, joint posterior, pair means), the journals shared with identify_gn, the
+step hook, and a failed step that is run again replaying its journal."""
 
 from __future__ import annotations
 
@@ -12,13 +12,13 @@ import pytest
 
 from inverse.evaluator import SerialEvaluator
 from inverse.gn.config import GNConfig
-from inverse.gn.run import identify_gn
+from inverse.gn.plan import GNStep, gn_steps
+from inverse.gn.run import GNRun, identify_gn
 from inverse.gn.state import GNProblem
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.survey import Survey, SurveyObservation
 from problem.gn import gn_journal, gn_run_config
-from problem.gn_windows import GNStep, GNWindowRun, gn_steps
 from tests.support.gn_toys import (
     DT,
     SPEED,
@@ -56,13 +56,30 @@ def _gn(problem):
     return SimpleNamespace(problem=problem, key="toy-key")
 
 
-def test_the_windowed_run_refuses_pair_means_first(tmp_path):
-    from common.errors import UserError
+def _stepped(prob, evaluator, config: dict, out) -> GNRun:
+    """A run driven step by step on the journals a CLI run with ``config`` writes to ``out``."""
+    cfg = gn_run_config(config)
+    return GNRun(prob, evaluator, cfg, *gn_journal(_gn(prob), cfg, out))
 
-    prob, (par, x, _) = _problem()
-    cfg = {"gn": {**CFG["gn"], "pair_means_first": True}}
-    with pytest.raises(UserError, match="gn.pair_means_first: not available"):
-        GNWindowRun(_gn(prob), SerialEvaluator(CausalToy(par, x)), cfg, tmp_path / "a.nc")
+
+def test_pair_means_first_runs_step_by_step_as_in_identify_gn(tmp_path):
+    prob, (par, x, _) = _problem(survey=False)
+    cfg = {"gn": {**CFG["gn"], "pair_means_first": True, "cutoffs": [], "align_first": False}}
+    run = _stepped(prob, SerialEvaluator(CausalToy(par, x)), cfg, tmp_path / "a.nc")
+    assert [s.label for s in run.steps if s.tied] == ["pairs-w0", "pairs-w1"]
+    seen = []
+
+    def hook(step, attempt):
+        seen.append(step.label)
+        return attempt()
+
+    res = identify_gn(prob, SerialEvaluator(CausalToy(par, x)), config=gn_run_config(cfg),
+                      step_runner=hook)  # fmt: skip
+    _run_all(run)
+    assert seen == [s.label for s in run.steps]
+    assert [w.stage for w in res.windows][:2] == ["pairs", "pairs"]
+    np.testing.assert_array_equal(run.result().theta, res.theta)
+    np.testing.assert_array_equal(run.result().covariance, res.covariance)
 
 
 def test_steps_follow_identify_gn_and_are_named_by_span():
@@ -87,7 +104,7 @@ def test_steps_follow_identify_gn_and_are_named_by_span():
     assert [s.stage_name for s in tied] == ["static", "lowpass-5Hz-pairs", "pairs", "all"]
 
 
-def _run_all(run: GNWindowRun) -> list[dict]:
+def _run_all(run: GNRun) -> list[dict]:
     return [run.run_step(s) for s in run.steps]
 
 
@@ -99,7 +116,7 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     direct = identify_gn(prob, SerialEvaluator(CausalToy(par, x, survey_points=pts)), config=cfg,
                          journal_dir=tmp_path / "direct.gn-journal", key=key)  # fmt: skip
     toy = CausalToy(par, x, survey_points=pts)
-    run = GNWindowRun(_gn(prob), SerialEvaluator(toy), CFG, tmp_path / "stepped.nc")
+    run = _stepped(prob, SerialEvaluator(toy), CFG, tmp_path / "stepped.nc")
     records = _run_all(run)
     res = run.result()
     np.testing.assert_array_equal(res.theta, direct.theta)
@@ -136,10 +153,10 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
 
 def test_a_failed_step_runs_again_from_its_journal(tmp_path):
     prob, (par, x, _) = _problem(survey=False)
-    fresh = GNWindowRun(_gn(prob), SerialEvaluator(CausalToy(par, x)), CFG, tmp_path / "a.nc")
+    fresh = _stepped(prob, SerialEvaluator(CausalToy(par, x)), CFG, tmp_path / "a.nc")
     fresh_records = _run_all(fresh)
     crashing = CausalToy(par, x, fail_after=60)  # inside window 2
-    run = GNWindowRun(_gn(prob), SerialEvaluator(crashing), CFG, tmp_path / "b.nc")
+    run = _stepped(prob, SerialEvaluator(crashing), CFG, tmp_path / "b.nc")
     assert [s.label for s in run.steps[:3]] == ["align", "lowpass-2Hz-w0", "lowpass-2Hz-w1"]
     done = sum(run.run_step(s)["counts"]["simulations"] for s in run.steps[:2])
     assert crashing.calls < 60

@@ -1,120 +1,38 @@
-"""A whole Gauss-Newton run: its plan of steps and :func:`identify_gn`, which runs them.
+"""The Gauss-Newton driver: :class:`GNRun` runs the steps of a run's plan
+(:func:`inverse.gn.plan.gn_steps`) one call at a time, and :func:`identify_gn` runs them all.
 
-A run is a list of steps (:func:`gn_steps`), each a call of
-:func:`inverse.gn.window.solve_window` (or of the alignment, or of the joint posterior):
-
-- ``static-w0``, ``static-w1``, ... : the static data (surveys) alone, window by window, when
-  static and dynamic data are fitted together (``GNConfig.static_first``);
-- ``align`` : the records' nuisances alone at the start geometry (``GNConfig.align_first``);
-- ``lowpass-2Hz-w0``, ... : frequency continuation, the force records low-passed at each cutoff
-  (:mod:`inverse.gn.continuation`); ``pairs-w0``, ... : every twin pair tied to its mean
-  (``GNConfig.pair_means_first``, which ties the low-pass steps too);
-- ``w0``, ``w1``, ... : all data, window by window;
-- ``final`` : one Jacobian over all parameters at the solution, when there are several windows.
-
-The label of a step names its journal. :func:`identify_gn` runs the plan in one call;
-``problem.gn_windows`` runs it step by step (a Prefect task each) on the same journals.
+Each step goes through a step hook ``step_runner(step, attempt) -> record`` (by default
+:func:`run_inline`, which calls ``attempt()``): the Prefect flow makes each step a task run
+that may call ``attempt()`` again after a failure. A step that fails leaves the run's state
+(parameters, nuisances, finished windows) at the step's start, and running it again replays
+its journal; a run driven step by step and one driven by :func:`identify_gn` on the same
+journals are one run, bit for bit.
 """
 
 from __future__ import annotations
 
+import functools
 import os
-from dataclasses import dataclass
-from pathlib import Path
+import time
+from collections.abc import Callable
 
 import numpy as np
 
 from inverse.evaluator import Evaluator
 from inverse.gn.config import GNConfig
-from inverse.gn.continuation import continuation_cutoffs, low_passed_observations
-from inverse.gn.parameters import windows_of
+from inverse.gn.plan import GNStep, gn_steps, step_journal, step_problem
 from inverse.gn.results import GNResult, WindowResult, gn_result
 from inverse.gn.state import GNProblem
 from inverse.gn.ties import TiedEvaluator, pair_tie
 from inverse.gn.window import align_nuisances, joint_posterior, solve_window
-from inverse.replay import ReplayingEvaluator
+from inverse.posterior import block_fit
+from inverse.replay import EvaluationCounts, ReplayingEvaluator
 from inverse.residuals import ObservationSet
-from inverse.store import Journal, run_key
 
-__all__ = ["GNStep", "gn_steps", "identify_gn", "solve_step", "step_journal", "step_problem"]
+__all__ = ["GNRun", "StepRunner", "identify_gn", "run_inline", "solve_step"]
 
-
-@dataclass(frozen=True)
-class GNStep:
-    """One step of a Gauss-Newton run.
-
-    label : journal part (``static-w0``, ``lowpass-2Hz-w0``, ``pairs-w0``, ``w0``, ``final``).
-    stage : ``"static"`` (static data only), ``"align"`` (the nuisances alone), ``"lowpass"``
-        (all data, the force records low-passed at ``cutoff_hz``), ``"pairs"`` (all data, pair
-        means only), ``"all"`` (all data) or ``"joint"`` (the joint posterior after several
-        windows: one Jacobian over all parameters, no iteration).
-    spans : spans whose parameters the step frees. cutoff_hz : Hz, of a ``"lowpass"`` step.
-    tied : the step fits pair means only (``GNConfig.pair_means_first``).
-    """
-
-    label: str
-    stage: str
-    spans: tuple[int, ...]
-    cutoff_hz: float | None = None
-    tied: bool = False
-
-    @property
-    def task_name(self) -> str:
-        """``window-03``, ``window-03-04`` (first and last span), ``static-window-03``,
-        ``lowpass-2Hz-window-03``, ``align-records``, ``joint-posterior``."""
-        if self.stage == "joint":
-            return "joint-posterior"
-        if self.stage == "align":
-            return "align-records"
-        a, b = self.spans[0], self.spans[-1]
-        name = f"window-{a:02d}" if a == b else f"window-{a:02d}-{b:02d}"
-        if self.stage == "lowpass":
-            return f"lowpass-{self.cutoff_hz:g}Hz-{name}"
-        if self.stage in ("static", "pairs"):
-            return f"{self.stage}-{name}"
-        return name
-
-    @property
-    def stage_name(self) -> str:
-        """The stage as a result names it (``WindowResult.stage``): ``static``,
-        ``lowpass-2Hz`` (``lowpass-2Hz-pairs`` when tied), ``pairs``, ``all``."""
-        if self.stage == "lowpass":
-            return f"lowpass-{self.cutoff_hz:g}Hz" + ("-pairs" if self.tied else "")
-        return self.stage
-
-
-def gn_steps(problem: GNProblem, cfg: GNConfig) -> list[GNStep]:
-    """The steps of a run of ``problem`` with ``cfg``, in order."""
-    par, obs = problem.parameters, problem.observations
-    plan = windows_of(sorted(set(par.span.tolist())), cfg.window_size, cfg.window_overlap)
-    every = tuple(sorted({s for w in plan for s in w}))
-    steps = []
-    if cfg.static_first and obs.dynamic and any(not o.dynamic for o in obs.observations):
-        steps += [GNStep(f"static-w{k}", "static", w) for k, w in enumerate(plan)]
-    if cfg.align_first and obs.dynamic and obs.n_nuisance:
-        steps.append(GNStep("align", "align", every))
-    tied = bool(cfg.pair_means_first and par.pairs and obs.dynamic)
-    for c in continuation_cutoffs(cfg.cutoffs, obs):
-        steps += [
-            GNStep(f"lowpass-{c:g}Hz-w{k}", "lowpass", w, c, tied) for k, w in enumerate(plan)
-        ]
-    if tied:
-        steps += [GNStep(f"pairs-w{k}", "pairs", w, None, True) for k, w in enumerate(plan)]
-    steps += [GNStep(f"w{k}", "all", w) for k, w in enumerate(plan)]
-    if len(plan) > 1:
-        steps.append(GNStep("final", "joint", every))
-    return steps
-
-
-def step_problem(problem: GNProblem, step: GNStep) -> GNProblem:
-    """The problem a step fits: the static data alone, the records low-passed, or all data."""
-    if step.stage == "lowpass":
-        return GNProblem(problem.parameters, low_passed_observations(problem.observations,
-                                                                     step.cutoff_hz))  # fmt: skip
-    if step.stage == "static":
-        static = [o for o in problem.observations.observations if not o.dynamic]
-        return GNProblem(problem.parameters, ObservationSet(static))
-    return problem
+# runs one step: (step, attempt) -> the step's record; attempt() runs the step from its start
+StepRunner = Callable[[GNStep, Callable[[], dict]], dict]
 
 
 def solve_step(
@@ -143,12 +61,165 @@ def solve_step(
     return w
 
 
-def step_journal(journal_dir, key: str, label: str) -> Journal | None:
-    """The journal of the step ``label`` of the run ``key`` in ``journal_dir`` (None: none)."""
-    if journal_dir is None:
-        return None
-    path = Path(journal_dir) / f"gn-{key[:16]}-{label}.jsonl"
-    return Journal(path, run_key(run=key, part=label))
+def run_inline(step: GNStep, attempt: Callable[[], dict]) -> dict:
+    """The default step hook: run the step once, here."""
+    return attempt()
+
+
+def _key(theta) -> bytes:
+    return np.ascontiguousarray(theta, dtype=float).tobytes()
+
+
+class _Observing(ReplayingEvaluator):
+    """A ReplayingEvaluator that keeps the first complete (not restarted, not truncated) result
+    of the current journal: a step's start point, for its record."""
+
+    def use_journal(self, journal) -> None:
+        super().use_journal(journal)
+        self.first_complete = None
+
+    def map(self, requests):
+        out = super().map(requests)
+        for req, res in zip(requests, out, strict=True):
+            if req.restart_x is None and req.stop_x is None and self.first_complete is None:
+                self.first_complete = res
+        return out
+
+
+def _fit_summary(obs: ObservationSet, residual_w, difference, nu) -> dict:
+    """chi2 (total and per block), chi2/nu with the given nu per block, residual RMS per block."""
+    chi2 = [float(residual_w[s] @ residual_w[s]) for s in obs.block_slices]
+    rms = [float(np.sqrt(np.mean(difference[s] ** 2))) for s in obs.block_slices]
+    return {
+        "chi2": float(sum(chi2)),
+        "chi2_per_nu": float(sum(chi2) / max(float(np.sum(nu)), 1e-12)),
+        "block_chi2_per_nu": [c / max(float(n), 1e-12) for c, n in zip(chi2, nu, strict=True)],
+        "block_residual_rms": rms,
+    }
+
+
+class GNRun:
+    """A Gauss-Newton run of ``problem`` step by step (rank 0; the evaluator may span ranks).
+
+    Call :meth:`run_step` for each of :attr:`steps` in order (or :meth:`run` for all), then
+    :meth:`result`. journal_dir : where the per-step journals live (None = no resume); key :
+    identifies the run, so that a rerun replays its journals. theta0 : (n_parameters,) m start
+    (default: the prior mean).
+    """
+
+    def __init__(
+        self,
+        problem: GNProblem,
+        evaluator: Evaluator,
+        config: GNConfig | None = None,
+        journal_dir: str | os.PathLike | None = None,
+        key: str = "",
+        theta0: np.ndarray | None = None,
+    ):
+        self.problem = problem
+        self.cfg = config or GNConfig()
+        self.journal_dir, self.key = journal_dir, key
+        self.ev = _Observing(evaluator)
+        par = problem.parameters
+        self.theta = par.prior_mean.copy() if theta0 is None else np.asarray(theta0, dtype=float)
+        self.nuisance = problem.observations.initial_nuisance()
+        self.windows: list[WindowResult] = []
+        self.joint = None  # the JointPosterior of the last step, when there are several windows
+        self.steps = gn_steps(problem, self.cfg)
+        self.n_done = 0
+
+    def run(self, step_runner: StepRunner | None = None) -> list[dict]:
+        """Every step through ``step_runner`` (default :func:`run_inline`); their records."""
+        runner = step_runner or run_inline
+        return [runner(step, functools.partial(self.run_step, step)) for step in self.steps]
+
+    def run_step(self, step: GNStep) -> dict:
+        """Run ``step`` (its journal replayed); returns its record (JSON-able; chi2/nu and
+        residual RMS per block before and after, counts, wall time in s, parameters changed)."""
+        t0 = time.perf_counter()
+        self.ev.use_journal(step_journal(self.journal_dir, self.key, step.label))
+        before_counts = self.ev.counts.to_dict()
+        problem = step_problem(self.problem, step)
+        obs = problem.observations
+        par = problem.parameters
+        if step.stage == "joint":
+            j = joint_posterior(problem, self.ev, self.theta, self.nuisance, self.cfg)
+            fit = block_fit(j.jacobian_w, j.residual_w, j.difference, j.fit_covariance,
+                            obs.block_slices)  # fmt: skip
+            self.joint = j
+            summary = _fit_summary(obs, j.residual_w, j.difference, fit.nu)
+            record = {"before": summary, "after": summary, "changed": [], "max_change_m": 0.0,
+                      "stop_reason": "joint posterior"}  # fmt: skip
+        elif step.stage == "align":
+            q0 = self.nuisance
+            self.nuisance = align_nuisances(problem, self.ev, self.theta, q0, self.cfg)
+            run = self.ev.first_complete  # the one full run, at the start geometry
+            nu = np.array([sl.stop - sl.start for sl in obs.block_slices], dtype=float)
+            d0, d1 = (obs.predict(run, q) - obs.observed for q in (q0, self.nuisance))
+            record = {
+                "before": _fit_summary(obs, obs.whiten(d0), d0, nu),
+                "after": _fit_summary(obs, obs.whiten(d1), d1, nu),
+                "changed": [n.name for n in obs.nuisances], "max_change_m": 0.0,
+                "stop_reason": "records aligned",
+            }  # fmt: skip
+        else:
+            theta_start = par.clip(self.theta)
+            last = step.stage == "all" and not any(t.stage == "joint" for t in self.steps)
+            w = solve_step(self.problem, self.ev, step, self.theta, self.nuisance, self.cfg,
+                           last)  # fmt: skip
+            # the nuisances the step started from (a static step: their initial values)
+            q_before = obs.initial_nuisance() if step.stage == "static" else self.nuisance
+            r0 = self.ev.first_complete
+            d0 = obs.predict(r0, q_before) - obs.observed
+            fit = block_fit(w.jacobian_w, w.residual_w, w.difference, w.fit_covariance,
+                            obs.block_slices)  # fmt: skip
+            moved = np.flatnonzero(w.theta != theta_start)
+            record = {
+                "before": _fit_summary(obs, obs.whiten(d0), d0, fit.nu),
+                "after": _fit_summary(obs, w.residual_w, w.difference, fit.nu),
+                "iterations": w.iterations,
+                "accepted_fraction": w.accepted_fraction,
+                "swaps_accepted": w.swaps_accepted,
+                "stop_reason": w.stop_reason,
+                "changed": [par.names[i] for i in moved],
+                "max_change_m": float(np.max(np.abs(w.theta - theta_start))) if moved.size else 0,
+            }
+            self.windows.append(w)
+            if step.stage != "static":  # the static data have no nuisances of the records
+                self.nuisance = w.nuisance
+            self.theta = w.theta
+        self.n_done += 1
+        now = self.ev.counts.to_dict()
+        counts = {k: now[k] - before_counts[k] for k in now}
+        record.update(
+            name=step.task_name, label=step.label, stage=step.stage, spans=list(step.spans),
+            block_names=[b.name for b in obs.blocks], counts=counts,
+            wall_time=time.perf_counter() - t0,
+        )  # fmt: skip
+        return record
+
+    def result(self) -> GNResult:
+        """The :class:`~inverse.gn.results.GNResult` of the finished run: the last window's
+        posterior, or the joint one after several windows."""
+        if self.n_done != len(self.steps):
+            raise RuntimeError("GNRun.result: not every step has run")
+        last = self.windows[-1]
+        if self.joint is None:
+            J, residual_w, difference = last.jacobian_w, last.residual_w, last.difference
+            cov_free, objective, free = last.covariance, last.objective, last.free
+            curvature = last.curvature
+        else:  # one Jacobian over all parameters at the solution
+            j = self.joint
+            J, residual_w, difference = j.jacobian_w, j.residual_w, j.difference
+            cov_free, objective = j.covariance, j.objective
+            free, curvature = np.arange(len(self.problem.parameters)), j.curvature
+        c = self.ev.counts
+        counts = EvaluationCounts(c.full_runs, c.restarted_runs, c.static_solves, c.replayed)
+        return gn_result(
+            self.problem, self.cfg, self.theta, self.nuisance, list(self.windows),
+            (J, residual_w, difference, cov_free, objective, free), counts, last.stop_reason,
+            curvature,
+        )  # fmt: skip
 
 
 def identify_gn(
@@ -158,49 +229,10 @@ def identify_gn(
     config: GNConfig | None = None,
     journal_dir: str | os.PathLike | None = None,
     key: str = "",
+    step_runner: StepRunner | None = None,
 ) -> GNResult:
-    """The steps of :func:`gn_steps` in order, then the joint Laplace posterior of all
-    parameters at the solution.
-
-    theta0 : (n_parameters,) m start (default: the prior mean). journal_dir : where the per-
-    step journals live (None = no resume); key : identifies the run (e.g. ``run_key(...)``
-    of case, records, layout and config), so that a rerun replays its journals.
-    """
-    cfg = config or GNConfig()
-    par = problem.parameters
-    ev = ReplayingEvaluator(evaluator)
-    theta = par.prior_mean.copy() if theta0 is None else np.asarray(theta0, dtype=float)
-    q = problem.observations.initial_nuisance()
-    steps = gn_steps(problem, cfg)
-    n_final = sum(s.stage == "all" for s in steps)
-    windows: list[WindowResult] = []
-    joint = None
-    for step in steps:
-        ev.use_journal(step_journal(journal_dir, key, step.label))
-        if step.stage == "align":
-            q = align_nuisances(problem, ev, theta, q, cfg)
-        elif step.stage == "joint":
-            joint = joint_posterior(problem, ev, theta, q, cfg)
-        else:
-            posterior = step.stage == "all" and n_final == 1
-            w = solve_step(problem, ev, step, theta, q, cfg, posterior)
-            windows.append(w)
-            theta = w.theta
-            if step.stage != "static":
-                q = w.nuisance
-    last = windows[-1]
-    if joint is None:
-        J, residual_w, difference, objective = (
-            last.jacobian_w, last.residual_w, last.difference, last.objective,
-        )  # fmt: skip
-        cov_free, curvature, free = last.covariance, last.curvature, last.free
-    else:  # one Jacobian over all parameters at the solution
-        J, residual_w, difference, cov_free, objective, curvature = (
-            joint.jacobian_w, joint.residual_w, joint.difference, joint.covariance,
-            joint.objective, joint.curvature,
-        )  # fmt: skip
-        free = np.arange(len(par))
-    return gn_result(
-        problem, cfg, theta, q, windows, (J, residual_w, difference, cov_free, objective, free),
-        ev.counts, last.stop_reason, curvature,
-    )  # fmt: skip
+    """The steps of :func:`~inverse.gn.plan.gn_steps` in order (each through ``step_runner``),
+    then the posterior at the solution (see :class:`GNRun` for the arguments)."""
+    run = GNRun(problem, evaluator, config, journal_dir, key, theta0)
+    run.run(step_runner)
+    return run.result()

@@ -2,7 +2,7 @@
 
 ca220-small, span 3's 16 droppers (independent per wire unless ``--draw paired``), through the
 CLI's path (``problem.gn.build_gn`` + ``problem.gn.run_gn``, the ``[gn]`` config of
-``--config`` over ``problem.gn.FE_GN_DEFAULTS`` and the GNConfig defaults). Synthetic references
+``--config`` over the GNConfig defaults). Synthetic references
 and surveys are written to ``--work`` (kept, so that reruns reuse them). One core of a shared
 machine: wall times noisy.
 
@@ -461,12 +461,12 @@ def cmd_jacobian(args, config) -> None:
     ev = ReplayingEvaluator(SerialEvaluator(gn.forward_factory.build()))
     q0 = obs.initial_nuisance()
     variants = [
-        {"restart_margin": None},
-        {"restart_margin": 60.0, "restart_per": "span"},
-        {"restart_margin": 20.0, "restart_per": "span"},
-        {"restart_margin": 5.0, "restart_per": "span"},
-        {"restart_margin": 30.0},
-        {"restart_margin": 5.0},
+        {"column_margin": None},
+        {"column_margin": 60.0},
+        {"column_margin": 20.0},
+        {"column_margin": 5.0},
+        {"column_margin": 30.0, "restart_per": "parameter"},
+        {"column_margin": 5.0, "restart_per": "parameter"},
     ]
     h = GNConfig().fd_step
     print("| point | columns | max rel. error (norm) | median | runs |\n|---|---|---|---|---|")
@@ -578,9 +578,9 @@ def main() -> None:
         import tomllib
 
         config = tomllib.loads(Path(args.config).read_text())
-    from problem.gn import FE_GN_DEFAULTS
+    from inverse.gn.config import GNConfig
 
-    print(f"[gn] {json.dumps(config.get('gn', {}))} over {json.dumps(FE_GN_DEFAULTS)}")
+    print(f"[gn] {json.dumps(config.get('gn', {}))} over {GNConfig().to_dict()}")
     {"jacobian": cmd_jacobian, "locality": cmd_locality, "worth": cmd_worth,
      "demo-data": cmd_demo_data, "noise": cmd_noise, "nuisance": cmd_nuisance,
      "posterior": cmd_posterior}[args.what](args, config)  # fmt: skip

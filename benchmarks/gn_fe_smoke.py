@@ -119,7 +119,7 @@ def main() -> None:
         observations.append(SurveyObservation(sv))
     problem = GNProblem(par, ObservationSet(observations))
     cfg = GNConfig(
-        max_iterations=args.max_iterations, restart_per="span", swap_trials=args.swap,
+        max_iterations=args.max_iterations, max_swap_rounds=3 if args.swap else 0,
         static_first=args.start != "truth", max_step=args.max_step,
     )  # fmt: skip
     t0 = time.perf_counter()

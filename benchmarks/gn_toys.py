@@ -21,7 +21,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from inverse.evaluator import EvalRequest, SerialEvaluator  # noqa: E402
 from inverse.force_residual import filter_noise, nyquist_step  # noqa: E402
-from inverse.gn.config import GNConfig  # noqa: E402
 from inverse.gn.run import identify_gn  # noqa: E402
 from inverse.gn.state import GNProblem  # noqa: E402
 from inverse.gn.window import jacobian_at  # noqa: E402
@@ -36,6 +35,7 @@ from tests.support.gn_toys import (  # noqa: E402
     dropper_parameters,
     model_grid,
     pair_parameters,
+    toy_config,
 )
 
 
@@ -65,7 +65,9 @@ def pure_noise(seeds: int):
             obs = RecordObservation(
                 "ref", x, x, rec, (10.0, 2490.0), SPEED, DT, 2.0, butter_lowpass, whiten=whiten
             )
-            res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy))
+            res = identify_gn(
+                GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=toy_config()
+            )
             vals.append(res.fit.chi2_per_nu[0])
         print(
             f"whiten={whiten}: chi2/nu over {seeds} seeds: mean {np.mean(vals):.3f}, "
@@ -107,7 +109,9 @@ def calibration(seeds: int):
                 whiten=whiten,
                 estimate=est,
             )
-            res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy))
+            res = identify_gn(
+                GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=toy_config()
+            )
             keep = (res.identifiability[:n] >= 0.5) & ~res.at_bound[:n]
             e.append((res.theta - truth)[keep])
             s.append(res.std[:n][keep])
@@ -148,7 +152,7 @@ def truncation():
     print("|---|---|---|")
     for length in (None, 40.0, 20.0, 10.0, 3.0):
         toy.requests.clear()
-        cfg = GNConfig(restart_margin=5.0, column_length=length)
+        cfg = toy_config(column_length=length)
         J, _ = jacobian_at(prob, SerialEvaluator(toy), theta, config=cfg)
         rel = np.linalg.norm(J - ref, axis=0) / np.linalg.norm(ref, axis=0)
         spans = [
@@ -172,10 +176,10 @@ def swap():
             GNProblem(pair_parameters(), ObservationSet([obs])),
             SerialEvaluator(toy),
             theta0=truth[::-1].copy(),
-            config=GNConfig(swap_trials=sw),
+            config=toy_config(max_swap_rounds=3 if sw else 0),
         )
         print(
-            f"swap_trials={sw}: estimate {np.round(res.theta * 1e3, 3)} mm "
+            f"swaps={sw}: estimate {np.round(res.theta * 1e3, 3)} mm "
             f"(truth {truth * 1e3} mm), chi2 {res.fit.chi2[0]:.3g}, "
             f"simulations {res.counts.simulations}"
         )

@@ -115,7 +115,7 @@ def child(args) -> None:
     pos_of = {}
     for i in range(m_all):
         x_at = par.x[par.span == span[i]].min()
-        pos_of[i] = float(x_at - cfg.restart_margin)
+        pos_of[i] = float(x_at - cfg.column_margin)
     print("RESULT " + json.dumps({
         "ranks": comm.size, "columns": int(n_cols), "m_all": int(m_all),
         "t_batch": t_batch, "t_jacobian_at": t_jac, "t_full_run": t_full_run, "t_full": t_full,

@@ -40,7 +40,6 @@ from problem.setup import shared_setup
 from problem.spec import IdentificationSpec
 
 __all__ = [
-    "FE_GN_DEFAULTS",
     "BatchLog",
     "GNSetup",
     "build_gn",
@@ -55,46 +54,6 @@ __all__ = [
 ]
 
 DEFAULT_FORCE_STD_N = 1.0  # N, raw noise std of a record that does not say
-
-# [gn] defaults of the finite-element forward (docs/gauss-newton.md, "On the FE model"), under
-# the user's [gn] table: Jacobian columns restarted 20 m before the parameter's span (within
-# 2.4 % of full-run central differences on ca220-small; restarts before each dropper are not:
-# its static change spills over its span), frequency continuation 2 -> 5 -> 10 Hz before the
-# 20 Hz fit, and short descents from the mirror image and the best swap candidates while chi2
-# per data point stays above 3, up to 6 swap rounds (the right basin from the design with a
-# sparse survey); at the end, moves along the 4 weakest posterior directions checked by full
-# runs (the descent stops short there: the forward is not smooth below the 0.2 mm
-# finite-difference step).
-FE_GN_DEFAULTS = {
-    # a descent ends when the linear model predicts less than 0.5 (chi2 units) for the next
-    # step: below that, most trials of the non-smooth forward are rejected (36 of 71 on
-    # ca220-small seed 1, against 11 accepted, worth 2.3 in all), and the swaps and the polish
-    # (checked by full runs) take over sooner. Measured: 89 % of steps accepted against 77 %,
-    # 45 of 48 truths inside the 95 % intervals against 42 (docs/gauss-newton.md, "Session 7")
-    "chi2_tol": 0.5,
-    "restart_margin": 20.0,
-    "restart_per": "span",
-    "cutoffs": [2.0, 5.0, 10.0],
-    "multistart_starts": 3,
-    # multistarts while some data block's chi2 per point is above 2 (the library's 3 let seed 6
-    # stop in the mirror image at 2.9: one correct fit's chi2/nu scatters +-0.15 at nu ~ 100);
-    # per block since GN_REVISION 7 (seed 4's misaligned record: force 2.12, pooled 1.90)
-    "multistart_chi2": 2.0,
-    # multistart descents of 8 steps (the library's 4 left seed 2 in a local minimum at chi2/nu
-    # 42 and 1.83 mm; with 8 it reaches 1.01 mm at chi2/nu 1.01, and seeds 1, 3, 4, 6 stay in
-    # their basins: docs/gauss-newton.md, "Session 9")
-    "multistart_iterations": 8,
-    "max_iterations": 15,
-    "max_swap_rounds": 6,
-    "polish_directions": 4,
-    "polish_rounds": 3,
-    # the posterior from the Hessian of Phi measured (gradient differences at +-1 std) in the
-    # span of the 4 weakest directions, and in every direction up to 24 variables (a one-span
-    # window and its nuisances): J^T J misses the residual-curvature term where the data are
-    # weak (docs/gauss-newton.md, "J^T J is not the Hessian of Φ where the data are weak")
-    "curvature_directions": 4,
-    "hessian_max_variables": 24,
-}
 
 
 @dataclass
@@ -295,8 +254,8 @@ class BatchLog:
 
 def gn_run_config(config: dict | None) -> GNConfig:
     """The :class:`~inverse.gn.config.GNConfig` of an identification config: its ``gn``
-    table over :data:`FE_GN_DEFAULTS` (what the FE model needs; every path takes these)."""
-    return GNConfig.from_dict({**FE_GN_DEFAULTS, **(config or {}).get("gn", {})})
+    table over the defaults (every path takes these)."""
+    return GNConfig.from_dict((config or {}).get("gn", {}))
 
 
 def gn_journal(gn: GNSetup, cfg: GNConfig, out: str | Path) -> tuple[Path, str]:

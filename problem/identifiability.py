@@ -62,7 +62,7 @@ TOKEN_HELP = (
 )
 # Jacobian columns on the FE forward: one restart position per span (the forward keeps one
 # incumbent state per restart position), one span before it (README: the causality restart)
-FE_JACOBIAN = {"restart_per": "span", "restart_margin": 60.0}
+FE_JACOBIAN = {"column_margin": 60.0}
 
 
 @dataclass(frozen=True)

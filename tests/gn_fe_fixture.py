@@ -9,7 +9,7 @@ from pathlib import Path
 
 from tests.conftest import FE_F_MAX_HZ
 
-# orchestration tests: the FE stages of problem.gn.FE_GN_DEFAULTS (continuation, multistart,
+# orchestration tests: the default stages (continuation, multistart,
 # polish) switched off to keep them short; tests/test_identify_gn_fe.py covers the method
 GN_FE_CONFIG = {
     "gn": {

@@ -20,6 +20,7 @@ from tests.support.gn_toys import (
     dropper_parameters,
     model_grid,
     survey_points_every,
+    toy_config,
 )
 
 
@@ -50,7 +51,7 @@ def test_top_ranked_survey_point_lowers_the_variance_as_predicted():
     force = RecordObservation("ref", x, x, rec, (10, 100), SPEED, DT, 8.0, butter_lowpass,
                               estimate=())  # fmt: skip
     ev = SerialEvaluator(toy)
-    res0 = identify_gn(GNProblem(par, ObservationSet([force])), ev)
+    res0 = identify_gn(GNProblem(par, ObservationSet([force])), ev, config=toy_config())
     std = 2e-3
     values = toy.survey(truth) + rng.normal(0, std, len(pts))
 
@@ -62,14 +63,16 @@ def test_top_ranked_survey_point_lowers_the_variance_as_predicted():
         return Survey("s.csv", xs, wires, quantities, values[idx], np.full(len(idx), std))
 
     cand = GNProblem(par, ObservationSet([SurveyObservation(survey(range(len(pts))))]))
-    rows, _ = jacobian_at(cand, ev, res0.theta)
+    rows, _ = jacobian_at(cand, ev, res0.theta, config=toy_config())
     n = len(par)
     dw = greedy_data_worth(res0.covariance[:n, :n], rows, np.arange(n), 3)
     assert dw.variance_reduction[0] > 0.05 * dw.target_variance[0]  # a point worth having
     best = int(dw.order[0])
     toy.survey_points = [pts[best]]
     res1 = identify_gn(
-        GNProblem(par, ObservationSet([force, SurveyObservation(survey([best]))])), ev
+        GNProblem(par, ObservationSet([force, SurveyObservation(survey([best]))])),
+        ev,
+        config=toy_config(),
     )
     actual = np.trace(res0.covariance[:n, :n]) - np.trace(res1.covariance[:n, :n])
     assert abs(actual - dw.variance_reduction[0]) <= 0.1 * dw.variance_reduction[0]

@@ -19,6 +19,7 @@ from tests.support.gn_toys import (
     butter_lowpass,
     dropper_parameters,
     model_grid,
+    toy_config,
 )
 
 
@@ -54,7 +55,9 @@ def test_pure_noise_reference_gives_chi2_per_nu_of_one(whiten):
         obs = RecordObservation(
             "ref", x, x, rec, (10.0, 2490.0), SPEED, DT, 2.0, butter_lowpass, whiten=whiten
         )
-        res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy))
+        res = identify_gn(
+            GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=toy_config()
+        )
         assert res.fit.n[0] > 1900
         assert res.fit.chi2_per_nu[0] == pytest.approx(1.0, abs=0.1)
 

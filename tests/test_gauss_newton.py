@@ -3,6 +3,8 @@ truncated Jacobian columns, resume, windows, bounds and counts."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -27,9 +29,10 @@ from tests.support.gn_toys import (
     dropper_parameters,
     model_grid,
     pair_parameters,
+    toy_config,
 )
 
-TIGHT = GNConfig(xtol=1e-12, ftol=1e-15, chi2_tol=0.0, max_iterations=10)
+TIGHT = toy_config(xtol=1e-12, ftol=1e-15, chi2_tol=0.0, max_iterations=10)
 
 
 def _record(toy, x, truth, rng, raw_std=2.0, filt=butter_lowpass, estimate=(), sector=(10, 150)):
@@ -103,12 +106,14 @@ def _noise_free_causal(nonlinear: float, seed: int, half_width: float):
 
 def test_mildly_nonlinear_toy_converges_in_few_iterations():
     par, toy, truth, obs = _noise_free_causal(0.3, 11, 0.02)
-    res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy))
+    res = identify_gn(
+        GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=toy_config()
+    )
     w = res.windows[0]
     assert w.iterations <= 6
     assert res.accepted_fraction >= 0.8
     one = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy),
-                      config=GNConfig(max_iterations=1))  # fmt: skip
+                      config=toy_config(max_iterations=1))  # fmt: skip
     w1 = one.windows[0]
     assert (w1.accepted_steps, w1.iterations, w1.stop_reason) == (1, 2, "max_iterations")
     assert w1.objective > w.objective
@@ -126,7 +131,9 @@ def test_calibration_over_seeds():
         rng = np.random.default_rng(300 + seed)
         truth = rng.uniform(-0.02, 0.02, len(par))
         obs = _record(toy, x, truth, rng, estimate=("offset", "shift", "stretch"))
-        res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy))
+        res = identify_gn(
+            GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=toy_config()
+        )
         n = len(par)
         keep = (res.identifiability[:n] >= 0.5) & ~res.at_bound[:n]
         errors.append((res.theta - truth)[keep])
@@ -158,7 +165,7 @@ def test_swap_trial_leaves_the_exchanged_minimum(swap):
         prob,
         SerialEvaluator(SwapToy(x)),
         theta0=truth[::-1].copy(),
-        config=GNConfig(swap_trials=swap),
+        config=toy_config(max_swap_rounds=3 if swap else 0),
     )
     err = np.abs(res.theta - truth).max()
     if swap:
@@ -167,7 +174,7 @@ def test_swap_trial_leaves_the_exchanged_minimum(swap):
         # the descent after the swap starts at the damping of the last accepted step, not at
         # lambda0 again (on the FE model each restart from lambda0 cost 2-3 rejected trials)
         lams = [h["lambda"] for h in res.windows[0].history]
-        assert lams.count(GNConfig().lambda0) == 1
+        assert lams.count(toy_config().lambda0) == 1
     else:  # the descent alone stays in the exchanged basin
         assert err > 0.02 and res.fit.chi2[0] > 5.0
 
@@ -180,9 +187,11 @@ def test_restarted_truncated_columns_match_full_central_differences():
     obs = _record(toy, x, theta, np.random.default_rng(3), estimate=())
     prob = GNProblem(par, ObservationSet([obs]))
     ev = SerialEvaluator(toy)
-    cheap, _ = jacobian_at(prob, ev, theta, config=GNConfig(restart_margin=5.0, column_length=40.0))
+    cheap, _ = jacobian_at(
+        prob, ev, theta, config=toy_config(column_margin=5.0, column_length=40.0)
+    )
     assert all(r.stop_x is not None and r.restart_x is not None for r in toy.requests[1:])
-    short, _ = jacobian_at(prob, ev, theta, config=GNConfig(restart_margin=5.0, column_length=3.0))
+    short, _ = jacobian_at(prob, ev, theta, config=toy_config(column_margin=5.0, column_length=3.0))
     h = 2e-4
     ref = []
     for i in range(len(par)):
@@ -211,7 +220,7 @@ def test_interrupted_run_replays_its_journal(tmp_path):
     obs = _record(CausalToy(par, x), x, truth, np.random.default_rng(9), estimate=("offset",))
     prob = GNProblem(par, ObservationSet([obs]))
     # one pair per swap trial: the crash after 36 evaluations falls between batches
-    cfg = GNConfig(window_size=1, swap_block_length=1)
+    cfg = toy_config(window_size=1, swap_block_length=1)
     fresh = identify_gn(prob, SerialEvaluator(CausalToy(par, x)), config=cfg)
     crashing = CausalToy(par, x, fail_after=36)
     with pytest.raises(RuntimeError, match="simulated crash"):
@@ -234,8 +243,10 @@ def test_windows_agree_with_the_whole_sector():
     truth = rng.uniform(-0.02, 0.02, len(par))
     obs = _record(toy, x, truth, rng, sector=(10, 200))
     prob = GNProblem(par, ObservationSet([obs]))
-    whole = identify_gn(prob, SerialEvaluator(toy))
-    win = identify_gn(prob, SerialEvaluator(toy), config=GNConfig(window_size=2, window_overlap=1))
+    whole = identify_gn(prob, SerialEvaluator(toy), config=toy_config())
+    win = identify_gn(
+        prob, SerialEvaluator(toy), config=toy_config(window_size=2, window_overlap=1)
+    )
     assert [w.spans for w in win.windows] == [(1, 2), (2, 3)]
     n = len(par)
     assert np.all(np.abs(win.theta - whole.theta) < 0.3 * whole.std[:n])
@@ -251,7 +262,7 @@ def test_parameter_beyond_its_bound_ends_at_the_bound_and_is_flagged():
     obs = RecordObservation(
         "ref", x, x, toy.force(truth), (10, 100), SPEED, DT, 2.0, butter_lowpass, estimate=()
     )
-    cfg = GNConfig(curvature_directions=3)
+    cfg = toy_config(curvature_directions=3)
     res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=cfg)
     assert res.theta[3] == pytest.approx(par.upper[3])
     assert res.at_bound[: len(par)].tolist() == [i == 3 for i in range(len(par))]
@@ -275,18 +286,36 @@ def test_survey_only_uses_static_solves():
         toy.survey(truth),
         np.full(len(pts), 1e-3),
     )
-    res = identify_gn(GNProblem(par, ObservationSet([SurveyObservation(sv)])), SerialEvaluator(toy))
+    res = identify_gn(
+        GNProblem(par, ObservationSet([SurveyObservation(sv)])),
+        SerialEvaluator(toy),
+        config=toy_config(),
+    )
     assert res.counts.simulations == 0 and res.counts.static_solves == toy.calls
     assert all(r.static_only for r in toy.requests)
     assert np.sqrt(np.mean((res.theta - truth) ** 2)) < 0.5e-3
 
 
 def test_bad_config_is_a_user_error():
-    with pytest.raises(UserError, match="gn.fd_step"):
-        GNConfig.from_dict({"fd_step": 0.5})
+    with pytest.raises(UserError, match="gn.chi2_tol"):
+        GNConfig.from_dict({"chi2_tol": -1.0})
     with pytest.raises(UserError, match="gn.bogus: unknown key"):
         GNConfig.from_dict({"bogus": 1})
+    with pytest.raises(UserError, match="gn.fd_step: unknown key"):  # set in code only
+        GNConfig.from_dict({"fd_step": 1e-4})
+    with pytest.raises(UserError, match="gn.fd_step"):
+        toy_config(fd_step=0.5)
     assert GNConfig.from_dict({"window_size": "all"}).window_size is None
+
+
+def test_the_user_options_are_documented_in_the_help_and_the_reference_page():
+    from inverse.gn.config import USER_OPTIONS, options_help
+
+    page = (Path(__file__).resolve().parent.parent / "docs" / "gauss-newton.md").read_text()
+    text = options_help()
+    for key in USER_OPTIONS:
+        assert f"| `{key}` |" in page and f"  {key}: " in text
+    assert set(USER_OPTIONS) < set(GNConfig.__dataclass_fields__)
 
 
 def test_result_dataset_has_units_and_round_trips(tmp_path):
@@ -301,7 +330,7 @@ def test_result_dataset_has_units_and_round_trips(tmp_path):
     truth = rng.uniform(-0.02, 0.02, len(par))
     obs = _record(toy, x, truth, rng, estimate=("offset", "shift"), sector=(10, 100))
     prob = GNProblem(par, ObservationSet([obs]))
-    res = identify_gn(prob, SerialEvaluator(toy))
+    res = identify_gn(prob, SerialEvaluator(toy), config=toy_config())
     gn_dataset(res, prob, truth=truth).to_netcdf(tmp_path / "id.nc")
     with xr.open_dataset(tmp_path / "id.nc") as ds:
         for name, v in ds.data_vars.items():
@@ -379,7 +408,7 @@ def test_parameters_from_a_layout_and_span_restarts():
     obs = _record(toy, x, np.zeros(len(par)), np.random.default_rng(0))
     prob = GNProblem(par, ObservationSet([obs]))
     jacobian_at(prob, SerialEvaluator(toy), np.zeros(len(par)),
-                config=GNConfig(restart_margin=5.0, restart_per="span"))  # fmt: skip
+                config=toy_config(column_margin=5.0, restart_per="span"))  # fmt: skip
     rx = {r.restart_x for r in toy.requests[1:]}
     assert rx == {par.x[par.span == s].min() - 5.0 for s in (1, 2)}
 
@@ -432,8 +461,8 @@ def test_static_data_are_fitted_first_with_static_solves():
                 np.full(len(pts), 2e-3))  # fmt: skip
     obs = _record(toy, toy.x, truth, rng, sector=(10, 100))
     prob = GNProblem(par, ObservationSet([obs, SurveyObservation(sv)]))
-    first = identify_gn(prob, SerialEvaluator(toy))
-    direct = identify_gn(prob, SerialEvaluator(toy), config=GNConfig(static_first=False))
+    first = identify_gn(prob, SerialEvaluator(toy), config=toy_config())
+    direct = identify_gn(prob, SerialEvaluator(toy), config=toy_config(static_first=False))
     assert [w.stage for w in first.windows] == ["static", "all"]
     assert first.counts.static_solves > 0 and direct.counts.static_solves == 0
     n = len(par)
@@ -452,10 +481,10 @@ def test_step_cap_limits_each_move():
     obs = RecordObservation("ref", x, x, toy.force(truth), (10, 100), SPEED, DT, 2.0,
                             butter_lowpass, estimate=())  # fmt: skip
     prob = GNProblem(par, ObservationSet([obs]))
-    one_step = GNConfig(max_iterations=1, max_step=0.1, swap_trials=False)  # one move exactly
+    one_step = toy_config(max_iterations=1, max_step=0.1, max_swap_rounds=0)  # one move exactly
     one = identify_gn(prob, SerialEvaluator(toy), config=one_step)
     assert np.max(np.abs(one.theta) / par.prior_std) == pytest.approx(0.1, rel=1e-9)
-    capped = identify_gn(prob, SerialEvaluator(toy), config=GNConfig(max_step=0.25))
+    capped = identify_gn(prob, SerialEvaluator(toy), config=toy_config(max_step=0.25))
     assert np.all(np.abs(capped.theta - truth) < 0.5 * capped.std[: len(par)])
 
 
@@ -492,9 +521,9 @@ def test_measured_curvature_is_the_exact_hessian_of_a_nonlinear_toy():
     prob = GNProblem(par, ObservationSet([rec]))
     # a short probe step: the second difference tends to the Hessian (the default step of 1
     # posterior std gives the secant over the posterior's width, here 35 % above it)
-    cfg = GNConfig(
+    cfg = toy_config(
         **{**TIGHT.to_dict(), "curvature_directions": 2, "curvature_step": 0.05,
-           "swap_trials": False}
+           "max_swap_rounds": 0}
     )  # fmt: skip
     res = identify_gn(prob, SerialEvaluator(toy), config=cfg)
     # the exact half Hessian of Phi at the solution, in prior-scaled variables
@@ -515,7 +544,7 @@ def test_measured_curvature_is_the_exact_hessian_of_a_nonlinear_toy():
     # and the covariance is the measured one, not Gauss-Newton's
     assert not np.allclose(res.covariance, cv.covariance_gauss_newton, rtol=0.05)
     # the whole Hessian (gradient differences along every direction): its inverse
-    whole = GNConfig(**{**cfg.to_dict(), "hessian_max_variables": len(par)})
+    whole = toy_config(**{**cfg.to_dict(), "hessian_max_variables": len(par)})
     res = identify_gn(prob, SerialEvaluator(toy), config=whole)
     assert res.curvature.method == "hessian"
     assert res.curvature.min_eigenvalue > 1.0 and res.curvature.prior_directions == 0
@@ -534,7 +563,7 @@ def test_parabola_shrink_is_the_minimum_of_the_interpolating_parabola():
 
 def test_damping_follows_the_trust_radius_updates():
     par, toy, truth, obs = _noise_free_causal(10.0, 12, 0.025)
-    cfg = GNConfig(swap_trials=False, lambda0=1e-6)  # a first step too long: rejected
+    cfg = toy_config(max_swap_rounds=0, lambda0=1e-6)  # a first step too long: rejected
     res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=cfg)
     hist = res.windows[0].history
     rejected = [h for h in hist if not h["rho"] > 1e-4]
@@ -557,7 +586,7 @@ def test_a_descent_with_grown_damping_tries_the_gauss_newton_step_before_it_stop
     from inverse.gn.window import Window
 
     par, toy, truth, obs = _noise_free_causal(0.3, 11, 0.02)
-    cfg = GNConfig(swap_trials=False, polish_directions=0, lambda0=1e-3)
+    cfg = toy_config(max_swap_rounds=0, polish_directions=0, lambda0=1e-3)
     real_trial = Window.trial
     seen = []
 
@@ -575,24 +604,6 @@ def test_a_descent_with_grown_damping_tries_the_gauss_newton_step_before_it_stop
     assert seen[:3] == [cfg.lambda0, 100 * cfg.lambda0, cfg.lambda0]
     assert res.windows[0].accepted_steps >= 2  # the step from lambda0 was taken
     assert res.fit.chi2[0] < 1.0
-
-
-def test_a_swap_is_kept_only_if_it_lowers_phi_by_swap_min_decrease():
-    x, prob, truth = _exchanged_pair()
-    runs = {
-        d: identify_gn(
-            prob,
-            SerialEvaluator(SwapToy(x)),
-            theta0=truth[::-1].copy(),
-            config=GNConfig(swap_min_decrease=d),
-        )  # fmt: skip
-        for d in (0.0, 1e9)
-    }
-    assert runs[0.0].windows[0].swaps_accepted == 1
-    gain = runs[0.0].windows[0].history[0]["objective"] - runs[0.0].objective
-    assert gain > 1.0  # the swap's gain, far below 1e9
-    assert runs[1e9].windows[0].swaps_accepted == 0
-    assert np.abs(runs[1e9].theta - truth).max() > 0.02
 
 
 def test_multistart_trigger_reads_each_block_not_the_pooled_chi2():
@@ -614,7 +625,7 @@ def test_multistart_trigger_reads_each_block_not_the_pooled_chi2():
     assert [s.stop - s.start for s in obs.block_slices] == [55, 16]
     win = Window(
         GNProblem(par, obs), ReplayingEvaluator(SerialEvaluator(toy)),
-        GNConfig(multistart_chi2=2.0), np.arange(len(par)),
+        toy_config(multistart_chi2=2.0), np.arange(len(par)),
     )  # fmt: skip
 
     def misfits(ra: float, rb: float) -> bool:

@@ -15,7 +15,7 @@ from inverse.mpi_evaluator import ForwardFactory, mpi_evaluator
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.survey import Survey, SurveyObservation
-from tests.support.gn_toys import DT, SPEED, butter_lowpass
+from tests.support.gn_toys import DT, SPEED, butter_lowpass, toy_config
 
 pytestmark = pytest.mark.mpi
 
@@ -61,8 +61,8 @@ def test_gn_on_ranks_equals_serial(pcomm):
     prob = GNProblem(par, ObservationSet([rec_obs, SurveyObservation(sv)]))
     with mpi_evaluator(pcomm, factory, timeout=120) as ev:
         if ev is not None:
-            got = identify_gn(prob, ev)
-            ref = identify_gn(prob, SerialEvaluator(factory.build()))
+            got = identify_gn(prob, ev, config=toy_config())
+            ref = identify_gn(prob, SerialEvaluator(factory.build()), config=toy_config())
             np.testing.assert_allclose(got.theta, ref.theta, rtol=0, atol=1e-9)
             np.testing.assert_allclose(got.covariance, ref.covariance, rtol=1e-9, atol=0)
             assert got.counts.to_dict() == ref.counts.to_dict()

@@ -5,15 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from inverse.evaluator import EvalRequest, SerialEvaluator
-from inverse.gn.config import GNConfig
 from inverse.gn.run import identify_gn
 from inverse.gn.state import GNProblem
 from inverse.gn.ties import TiedEvaluator, pair_tie
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
-from tests.support.gn_toys import DT, SPEED, LinearToy, dropper_parameters, model_grid
+from tests.support.gn_toys import DT, SPEED, LinearToy, dropper_parameters, model_grid, toy_config
 
-TIGHT = GNConfig(xtol=1e-12, ftol=1e-15, chi2_tol=0.0, max_iterations=10, swap_trials=False)
+TIGHT = toy_config(xtol=1e-12, ftol=1e-15, chi2_tol=0.0, max_iterations=10, max_swap_rounds=0)
 
 
 def test_pair_tie_keeps_half_differences_and_the_prior_of_a_mean():
@@ -62,7 +61,7 @@ def test_pair_mean_stage_ends_at_the_same_linear_least_squares_solution():
     )  # fmt: skip
     prob = GNProblem(par, ObservationSet([obs]))
     plain = identify_gn(prob, SerialEvaluator(toy), config=TIGHT)
-    staged_cfg = GNConfig(**{**TIGHT.to_dict(), "pair_means_first": True})
+    staged_cfg = toy_config(**{**TIGHT.to_dict(), "pair_means_first": True})
     staged = identify_gn(prob, SerialEvaluator(toy), config=staged_cfg)
     assert [w.stage for w in staged.windows] == ["pairs", "all"]
     np.testing.assert_allclose(staged.theta, plain.theta, atol=1e-9)
@@ -85,7 +84,7 @@ def test_swap_candidates_are_runs_of_consecutive_pairs_and_the_mirror_image():
     prob = GNProblem(par, ObservationSet([obs]))
     theta = np.array([0.01, -0.01, 0.004, 0.0, -0.02, 0.02, 0.003, 0.006])
     for length, n_blocks in ((8, 10), (2, 7 + 1), (1, 4 + 1)):  # runs (+ the mirror image)
-        cfg = GNConfig(swap_block_length=length)
+        cfg = toy_config(swap_block_length=length)
         win = Window(prob, ReplayingEvaluator(SerialEvaluator(toy)), cfg, np.arange(8))
         (s,) = win.full_runs([theta], [np.zeros(0)])
         _, n, ranked = win.swap_trial(s)
@@ -110,7 +109,7 @@ def test_multistart_starts_are_ranked_by_the_refit_the_relabelled_jacobian_predi
     force = toy.base + toy.G @ truth
     obs = RecordObservation("ref", x, x, force, (5.0, 75.0), SPEED, DT, 2.0, estimate=())
     prob = GNProblem(par, ObservationSet([obs]))
-    cfg = GNConfig(lambda0=1e-12)
+    cfg = toy_config(lambda0=1e-12)
     win = Window(prob, ReplayingEvaluator(SerialEvaluator(toy)), cfg, np.arange(8))
     start = truth.reshape(4, 2)[:, ::-1].reshape(-1) * 0.5  # labels exchanged, halved
     (s,) = win.full_runs([start], [np.zeros(0)])

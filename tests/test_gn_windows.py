@@ -29,9 +29,9 @@ from tests.support.gn_toys import (
     survey_points_every,
 )
 
-# the FE defaults on a toy, but the library's chi2_tol: the toy's windows gain less than the FE
-# default's 0.5 in some stages, and these tests check that every window moves
-CFG = {"gn": {"window_size": 1, "max_iterations": 4, "align_first": True, "chi2_tol": 1e-3}}
+# the defaults on a toy, but a tighter chi2_tol: the toy's windows gain less than the default's
+# 0.5 in some stages, and these tests check that every window moves
+CFG = {"gn": {"window_size": 1, "max_iterations": 4, "chi2_tol": 1e-3}}
 
 
 def _problem(n_spans=2, survey=True):
@@ -64,7 +64,7 @@ def _stepped(prob, evaluator, config: dict, out) -> GNRun:
 
 def test_pair_means_first_runs_step_by_step_as_in_identify_gn(tmp_path):
     prob, (par, x, _) = _problem(survey=False)
-    cfg = {"gn": {**CFG["gn"], "pair_means_first": True, "cutoffs": [], "align_first": False}}
+    cfg = {"gn": {**CFG["gn"], "pair_means_first": True, "cutoffs": []}}
     run = _stepped(prob, SerialEvaluator(CausalToy(par, x)), cfg, tmp_path / "a.nc")
     assert [s.label for s in run.steps if s.tied] == ["pairs-w0", "pairs-w1"]
     seen = []
@@ -84,20 +84,18 @@ def test_pair_means_first_runs_step_by_step_as_in_identify_gn(tmp_path):
 
 def test_steps_follow_identify_gn_and_are_named_by_span():
     prob, _ = _problem()
-    steps = gn_steps(prob, GNConfig(window_size=1))
+    steps = gn_steps(prob, GNConfig(window_size=1, cutoffs=()))
     assert [s.label for s in steps] == ["static-w0", "static-w1", "w0", "w1", "final"]
     assert [s.task_name for s in steps] == ["static-window-01", "static-window-02", "window-01",
                                             "window-02", "joint-posterior"]  # fmt: skip
-    assert [s.label for s in gn_steps(prob, GNConfig())] == ["static-w0", "w0"]
-    aligned = gn_steps(prob, GNConfig(align_first=True))
-    assert [s.label for s in aligned] == ["static-w0", "align", "w0"]
-    assert aligned[1].task_name == "align-records"
+    assert [s.label for s in gn_steps(prob, GNConfig(cutoffs=()))] == ["static-w0", "w0"]
     assert GNStep("w0", "all", (3, 4)).task_name == "window-03-04"
     steps = gn_steps(prob, GNConfig(window_size=1, cutoffs=[5.0]))
     assert [s.label for s in steps][2:4] == ["lowpass-5Hz-w0", "lowpass-5Hz-w1"]
     assert steps[2].task_name == "lowpass-5Hz-window-01"
     prob1, _ = _problem(survey=False)
-    assert [s.label for s in gn_steps(prob1, GNConfig(window_size=1))] == ["w0", "w1", "final"]
+    plain = GNConfig(window_size=1, cutoffs=())
+    assert [s.label for s in gn_steps(prob1, plain)] == ["w0", "w1", "final"]
     tied = gn_steps(prob, GNConfig(cutoffs=[5.0], pair_means_first=True))
     assert [(s.label, s.tied) for s in tied] == [("static-w0", False), ("lowpass-5Hz-w0", True),
                                                  ("pairs-w0", True), ("w0", False)]  # fmt: skip
@@ -110,7 +108,7 @@ def _run_all(run: GNRun) -> list[dict]:
 
 def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     prob, (par, x, pts) = _problem()
-    cfg = gn_run_config(CFG)  # FE defaults: continuation, multistart, polish; and the alignment
+    cfg = gn_run_config(CFG)  # the defaults: continuation, multistart, polish
     assert cfg.cutoffs
     _, key = gn_journal(_gn(prob), cfg, tmp_path / "direct.nc")  # the key a CLI run would use
     direct = identify_gn(prob, SerialEvaluator(CausalToy(par, x, survey_points=pts)), config=cfg,
@@ -129,9 +127,6 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     # per step: the fit got better, counts add up to the run's, changed names are the span's
     for r in records[:-1]:
         assert r["after"]["chi2"] <= r["before"]["chi2"]
-        if r["name"] == "align-records":  # the records' nuisances alone
-            assert r["changed"] == [n.name for n in prob.observations.nuisances]
-            continue
         assert r["changed"] and all(f"s{r['spans'][0]:02d}" in n for n in r["changed"])
     names = [r["name"] for r in records]
     assert "lowpass-2Hz-window-01" in names and "lowpass-10Hz-window-02" in names
@@ -155,23 +150,25 @@ def test_a_failed_step_runs_again_from_its_journal(tmp_path):
     prob, (par, x, _) = _problem(survey=False)
     fresh = _stepped(prob, SerialEvaluator(CausalToy(par, x)), CFG, tmp_path / "a.nc")
     fresh_records = _run_all(fresh)
-    crashing = CausalToy(par, x, fail_after=60)  # inside window 2
+    sims = [r["counts"]["simulations"] for r in fresh_records]
+    fail_after = sims[0] + sims[1] // 2  # inside the second window
+    crashing = CausalToy(par, x, fail_after=fail_after)
     run = _stepped(prob, SerialEvaluator(crashing), CFG, tmp_path / "b.nc")
-    assert [s.label for s in run.steps[:3]] == ["align", "lowpass-2Hz-w0", "lowpass-2Hz-w1"]
-    done = sum(run.run_step(s)["counts"]["simulations"] for s in run.steps[:2])
-    assert crashing.calls < 60
+    assert [s.label for s in run.steps[:2]] == ["lowpass-2Hz-w0", "lowpass-2Hz-w1"]
+    done = run.run_step(run.steps[0])["counts"]["simulations"]
+    assert crashing.calls < fail_after
     with pytest.raises(RuntimeError, match="simulated crash"):
-        run.run_step(run.steps[2])
-    theta_w0 = run.theta.copy()
-    np.testing.assert_array_equal(theta_w0, run.windows[0].theta)  # state kept at the start
+        run.run_step(run.steps[1])
+    np.testing.assert_array_equal(run.theta, run.windows[-1].theta)  # state kept at the start
+    assert len(run.windows) == 1
     run.ev.evaluator = SerialEvaluator(healthy := CausalToy(par, x))
-    second = run.run_step(run.steps[2])
-    for step in run.steps[3:]:
+    second = run.run_step(run.steps[1])
+    for step in run.steps[2:]:
         run.run_step(step)
     # the journal holds the batches finished before the crash (a batch is journaled whole)
     replayed = second["counts"]["replayed"]
-    assert 0 < replayed <= 60 - done
-    assert second["counts"]["simulations"] == fresh_records[2]["counts"]["simulations"]
+    assert 0 < replayed <= fail_after - done
+    assert second["counts"]["simulations"] == sims[1]
     np.testing.assert_array_equal(run.result().theta, fresh.result().theta)
     np.testing.assert_array_equal(run.result().covariance, fresh.result().covariance)
     assert healthy.calls == fresh.ev.counts.simulations - done - replayed

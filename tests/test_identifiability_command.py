@@ -55,7 +55,7 @@ def test_sets_rank_as_expected_and_the_top_survey_point_is_worth_what_a_refit_sa
     # refit: Gauss-Newton on the base data, then with the top-ranked point added
     cfg = tmp_path / "gn.toml"
     cfg.write_text(
-        '[gn]\nrestart_per = "span"\nrestart_margin = 60.0\nmax_iterations = 8\n'
+        "[gn]\ncolumn_margin = 60.0\nmax_iterations = 8\n"
         "cutoffs = []\nmultistart_starts = 0\npolish_directions = 0\n"  # FE stages off
         # the data worth is a J^T J (linearised) figure: refit with that posterior
         "curvature_directions = 0\nhessian_max_variables = 0\n"

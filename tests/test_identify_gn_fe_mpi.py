@@ -32,7 +32,7 @@ def test_gn_on_two_ranks_equals_serial(tmp_path_factory):
     if comm.rank == 0:
         with open(cfg, "w") as f:
             f.write(
-                '[gn]\nrestart_per = "span"\nrestart_margin = 60.0\nmax_iterations = 2\n'
+                "[gn]\ncolumn_margin = 60.0\nmax_iterations = 2\n"
                 "cutoffs = []\nmultistart_starts = 0\npolish_directions = 0\n"  # FE stages off
             )
     comm.barrier()

@@ -42,7 +42,7 @@ def records(tmp_path_factory):
 def _identify(d, common, refs, survey, label) -> xr.Dataset:
     cfg = d / "gn.toml"
     cfg.write_text(
-        '[gn]\nrestart_per = "span"\nrestart_margin = 60.0\nmax_iterations = 4\n'
+        "[gn]\ncolumn_margin = 60.0\nmax_iterations = 4\n"
         "cutoffs = []\nmultistart_starts = 0\npolish_directions = 0\n"  # FE stages off
         # the information of record sets: J^T J's posterior (the measured Hessian, 2 Jacobians
         # per variable at two speeds, is tested in tests/test_identify_gn_fe.py)

@@ -19,6 +19,7 @@ from tests.support.gn_toys import (
     butter_lowpass,
     dropper_parameters,
     model_grid,
+    toy_config,
 )
 
 
@@ -43,7 +44,9 @@ def test_alignment_jacobian_matches_finite_differences():
 
 def _fit(par, toy, x_rec, force_rec, sector):
     obs = RecordObservation("ref", toy.x, x_rec, force_rec, sector, SPEED, DT, 2.0, butter_lowpass)
-    return identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy))
+    return identify_gn(
+        GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=toy_config()
+    )
 
 
 def test_shifted_stretched_offset_record_gives_back_its_nuisances_and_the_same_droppers():
@@ -116,8 +119,12 @@ def test_contact_height_needs_its_std_and_sharpens_the_estimate():
         contact_height_std=1e-3,
     )
     assert [b.name for b in with_h.blocks] == ["force:ref", "contact_height:ref"]
-    r0 = identify_gn(GNProblem(par, ObservationSet([without])), SerialEvaluator(toy))
-    r1 = identify_gn(GNProblem(par, ObservationSet([with_h])), SerialEvaluator(toy))
+    r0 = identify_gn(
+        GNProblem(par, ObservationSet([without])), SerialEvaluator(toy), config=toy_config()
+    )
+    r1 = identify_gn(
+        GNProblem(par, ObservationSet([with_h])), SerialEvaluator(toy), config=toy_config()
+    )
     n = len(par)
     assert np.all(r1.std[:n] < r0.std[:n])
     assert r1.fit.chi2_per_nu[1] == pytest.approx(1.0, abs=0.35)

@@ -19,7 +19,7 @@ from problem.runs import synthesise, synthetic_survey
 from problem.setup import build_setup
 from problem.spec import ForwardSpec, IdentificationSpec, Observation, default_cache_dir
 
-# over problem.gn.FE_GN_DEFAULTS: a survey at every dropper brings the static stage into the
+# over the GNConfig defaults: a survey at every dropper brings the static stage into the
 # force's basin (0.3 mm), so the frequency continuation is not needed here
 DEMO_CONFIG = {"gn": {"max_iterations": 8, "cutoffs": []}}
 

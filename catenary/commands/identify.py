@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +19,14 @@ from problem.spec import IdentificationSpec, Observation
 
 
 def add_parser(sub) -> None:
-    s = sub.add_parser("identify", help="identify geometry from a contact force record (BO)")
+    from inverse.gn.config import options_help
+
+    s = sub.add_parser(
+        "identify",
+        help="identify geometry from contact force records and surveys (BO or GN)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='[gn] options of --config (GN; docs/gauss-newton.md, "Options"):\n' + options_help(),
+    )
     add_case(s)
     s.add_argument(
         "--reference", action="append", default=[],
@@ -37,7 +45,9 @@ def add_parser(sub) -> None:
     s.add_argument("--batch-size", type=int, default=None, help="candidates per BO batch")
     s.add_argument("--n-calls", type=int, default=None, help="simulations per subproblem")
     s.add_argument("--seed", type=int, default=None, help="BO seed")
-    s.add_argument("--config", default=None, help="TOML with [bo] and [schedule] settings")
+    s.add_argument(
+        "--config", default=None, help="TOML with [bo], [schedule] (BO) or [gn] (GN) settings"
+    )
     s.add_argument("--spans", default=None, help="FIRST:LAST spans to identify (case default)")
     s.add_argument(
         "--parameters", default=None, choices=("droppers", "all"),

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import textwrap
 from dataclasses import asdict, dataclass
 
 from common.errors import UserError
 
-__all__ = ["GN_REVISION", "GNConfig"]
+__all__ = ["GN_REVISION", "USER_OPTIONS", "GNConfig", "options_help"]
 
 
 # the optimiser's revision, part of a run's resume key: a change of its logic that takes another
@@ -22,109 +23,103 @@ GN_REVISION = 7
 
 @dataclass(frozen=True)
 class GNConfig:
-    """Settings of a Gauss-Newton identification (part of the resume key).
+    """Settings of a Gauss-Newton identification (part of the resume key). The defaults are
+    the ones users run (measured on the FE model: docs/gauss-newton.md, "Options").
 
-    fd_step : m, finite-difference step of the Jacobian columns (forward differences).
-    restart_margin : m before a parameter's x where its column's run restarts; None = full runs.
-    restart_per : ``"parameter"`` (restart at each parameter's own x - margin) or ``"span"``
-        (at the first parameter of its span - margin: one restart position per span, for a
-        forward that saves one incumbent state per restart position).
-    column_length : m after a parameter's x where its column is truncated; None = whole record.
+    Options a user sets in the ``[gn]`` table (:data:`USER_OPTIONS`):
+
     max_iterations : accepted steps per descent (each followed by one Jacobian batch); a swap
         or a multistart that is kept starts a new descent with its own budget. A descent that
         used its budget while the data misfit (see ``multistart_chi2``) goes on to the swaps.
-    max_rejections : consecutive rejected trial steps before a window stops.
-    ftol, chi2_tol : the descent ends when a step lowers Phi, or the linear model predicts it
-        would lower Phi, by less than ``max(ftol * Phi, chi2_tol)`` (Phi is in chi2 units: a
-        decrease of 1e-3 is a move of about 0.03 posterior std in the weakest direction).
-    xtol : a step shorter than this (in prior-std units, 2-norm) ends the descent.
-    lambda0 : initial Marquardt damping (relative to the diagonal of J^T J) of a window's first
-        descent; later descents of the window (after a swap, multistarts) start at the damping
-        of its last accepted step.
-    max_step : largest change of one variable per step, in its prior std (the step is scaled
-        down to it, direction kept); None = no cap (damping alone controls the step).
-    swap_trials : try exchanging twin-wire pairs when the descent stalls.
-    max_swap_rounds : swap rounds per window. swap_min_difference : m, pairs closer are skipped.
-    swap_min_decrease : a swap or a multistart end point is kept only if it lowers Phi by more
-        than this (chi2 units). 0 by default: at 1, on ca220-small seed 1 the 10 Hz stage no
-        longer kept five end points each 0.1-0.2 below Phi = 3263, the steps accepted rose to
-        85 % and the simulations fell by 20 %, but the run ended in a worse basin (chi2/nu
-        7.3 against 1.2; docs/gauss-newton.md, "Session 7").
-    swap_block_length : longest run of consecutive pairs exchanged together in a swap trial
-        (1 = one pair at a time).
-    multistart_starts, multistart_iterations, multistart_chi2 : when no swap lowers Phi and
-        the data misfit (model or basin error: some block, or all data pooled, has chi2 above
-        ``multistart_chi2`` per point and above its 99.9 % quantile under noise alone), short
-        descents of ``multistart_iterations`` steps from ``multistart_starts`` swap candidates
-        (the mirror image first, then the lowest Phi); the best end point is kept if it lowers
-        Phi (0 starts = off).
-    polish_directions, polish_rounds : at the end of a window, probe Phi by full runs at +-1
-        posterior std along the ``polish_directions`` weakest posterior directions, move to
-        the parabola's minimum along each (within +-2 std) if that lowers Phi, and recompute
-        the Jacobian; up to ``polish_rounds`` rounds (0 directions = off). Where the forward is
-        not smooth below the finite-difference step (contact switching), the Jacobian's
-        gradient along the weakest directions is unreliable and the descent stops short there.
-    window_size : spans per window, None = all spans in one window; window_overlap : spans.
-    static_first : with static data (surveys) and dynamic data (records), first fit the static
-        data alone (static solves only, cheap, nearly linear), window by window, and start the
-        fit of all data from there: a survey brings the start into the force's basin.
-    align_first : before the fits of the geometry to the records, fit the records' nuisances
-        (offset, shift, stretch) alone at the start geometry, on the records low-passed at the
-        lowest continuation cutoff (one full run: the nuisances' columns are analytic). Off by
-        default: on ca220-small it recovered a record 0.3 m and 0.2 % off (seed 6; without it
-        the geometry went to the exchanged-wire basin) but sent an aligned one (seed 1) into a
-        wrong basin: the start geometry's force is too far from the record's to align on.
-    pair_means_first : with dynamic data and twin-wire pairs, fit all data with each pair tied
-        to its mean first (the half-differences kept from the previous stage; a linear
-        reparametrisation, :mod:`inverse.gn.ties`), window by window, then free every
-        parameter: the force sees pair means far better than pair differences.
+    chi2_tol : chi2 units; the descent ends when a step lowers Phi, or the linear model predicts
+        it would lower Phi, by less than ``max(ftol * Phi, chi2_tol)``. 0.5: below that, most
+        trials of the non-smooth FE forward are rejected (ca220-small seed 1: 36 of 71 against
+        11 accepted, worth 2.3 in all) and the swaps and the polish take over sooner.
     cutoffs : Hz, frequency continuation: before the full-band fit, fit all data with the force
         records low-passed at each of these cutoffs in turn (increasing, each below the
         records' filter; :mod:`inverse.gn.continuation`); () = none. With pair_means_first,
         these stages fit pair means too.
-    n_weak_directions : weakest directions reported.
-    curvature_directions, curvature_step, hessian_max_variables : the posterior at the solution
-        (the last window's, or the joint one of all windows) takes the Hessian of Phi in the
-        span of its ``curvature_directions`` weakest Gauss-Newton directions from central
-        differences of the gradient at +-``curvature_step`` posterior std along each (a full
-        run and a Jacobian at each probe: 2 Jacobians per direction; the cross terms with the
-        other directions stay J^T J's), or in every direction when the posterior has at most
+    window_size : spans per window, None = all spans in one window.
+    static_first : with static data (surveys) and dynamic data (records), first fit the static
+        data alone (static solves only, cheap, nearly linear), window by window, and start the
+        fit of all data from there: a survey brings the start into the force's basin.
+    pair_means_first : with dynamic data and twin-wire pairs, fit all data with each pair tied
+        to its mean first (the half-differences kept from the previous stage; a linear
+        reparametrisation, :mod:`inverse.gn.ties`), window by window, then free every
+        parameter: the force sees pair means far better than pair differences.
+    column_margin : m before the first parameter of a parameter's span where its Jacobian
+        column's run restarts from the incumbent's saved state (causality); None = full runs.
+        20 m: within 2.4 % of full-run central differences on ca220-small (a dropper's static
+        change spills upstream over its span).
+    max_swap_rounds : rounds of the twin-wire swap trial per window when a descent stalls
+        (0 = no swaps, no multistarts).
+    multistart_starts, multistart_chi2 : when no swap lowers Phi and the data misfit (some
+        block, or all data pooled, has chi2 above ``multistart_chi2`` per point and above its
+        99.9 % quantile under noise alone), short descents of ``multistart_iterations`` steps
+        from ``multistart_starts`` swap candidates (the mirror image first, then the lowest
+        Phi predicted); the best end point is kept if it lowers Phi (0 starts = off).
+    polish_directions : at the end of a window, probe Phi by full runs at +-1 posterior std
+        along this many weakest posterior directions, move to the parabola's minimum along each
+        (within +-2 std) if that lowers Phi, and recompute the Jacobian; up to ``polish_rounds``
+        rounds (0 = off). Where the forward is not smooth below the finite-difference step
+        (contact switching), the descent stops short along the weakest directions.
+    curvature_directions, hessian_max_variables : the posterior at the solution (the last
+        window's, or the joint one of all windows) takes the Hessian of Phi in the span of its
+        ``curvature_directions`` weakest Gauss-Newton directions from central differences of
+        the gradient at +-``curvature_step`` posterior std along each (a full run and a Jacobian
+        at each probe: 2 Jacobians per direction; the cross terms with the other directions
+        stay J^T J's), or in every direction when the posterior has at most
         ``hessian_max_variables`` variables (parameters and nuisances). J^T J leaves out the
         residual-curvature term, not small where the data are weak
         (:func:`inverse.posterior.hessian_covariance`). 0 directions = J^T J's Laplace posterior.
+
+    Set in code only (tests of the optimiser, studies), not from a config file:
+
+    fd_step : m, finite-difference step of the Jacobian columns (forward differences).
+    restart_per : ``"span"`` (columns restart at their span's first parameter -
+        ``column_margin``: one restart position per span, for a forward that saves one
+        incumbent state per restart position) or ``"parameter"`` (at the parameter's own x).
+    column_length : m after a parameter's x where its column is truncated; None = whole record.
+    ftol : relative part of the descent's stopping test (see ``chi2_tol``).
+    xtol : a step shorter than this (in prior-std units, 2-norm) ends the descent.
+    lambda0 : initial Marquardt damping (relative to the diagonal of J^T J) of a window's first
+        descent; later descents of the window start at the damping of its last accepted step.
+    max_step : largest change of one variable per step, in its prior std (the step is scaled
+        down to it, direction kept); None = no cap (the damping alone controls the step).
+    swap_block_length : longest run of consecutive pairs exchanged together in a swap trial.
+    multistart_iterations : steps of each multistart descent (8: with 4, ca220-small seed 2
+        stayed in a local minimum at chi2/nu 42, 1.83 mm; with 8 it reached 1.01 mm).
+    polish_rounds : rounds of the polish.
+    window_overlap : spans shared by consecutive windows.
+    curvature_step : posterior std of the curvature probes.
     """
 
+    max_iterations: int = 15
+    chi2_tol: float = 0.5
+    cutoffs: tuple[float, ...] = (2.0, 5.0, 10.0)
+    window_size: int | None = None
+    static_first: bool = True
+    pair_means_first: bool = False
+    column_margin: float | None = 20.0
+    max_swap_rounds: int = 6
+    multistart_starts: int = 3
+    multistart_chi2: float = 2.0
+    polish_directions: int = 4
+    curvature_directions: int = 4
+    hessian_max_variables: int = 24
+    # set in code only
     fd_step: float = 2e-4
-    restart_margin: float | None = 5.0
-    restart_per: str = "parameter"
+    restart_per: str = "span"
     column_length: float | None = None
-    max_iterations: int = 30
-    max_rejections: int = 8
     ftol: float = 1e-6
-    chi2_tol: float = 1e-3
     xtol: float = 1e-4
     lambda0: float = 1e-3
     max_step: float | None = None
-    swap_trials: bool = True
-    max_swap_rounds: int = 3
-    swap_min_difference: float = 1e-4
-    swap_min_decrease: float = 0.0
     swap_block_length: int = 8
-    multistart_starts: int = 0
-    multistart_iterations: int = 4
-    multistart_chi2: float = 3.0
-    polish_directions: int = 0
-    polish_rounds: int = 2
-    window_size: int | None = None
+    multistart_iterations: int = 8
+    polish_rounds: int = 3
     window_overlap: int = 0
-    static_first: bool = True
-    align_first: bool = False
-    pair_means_first: bool = False
-    cutoffs: tuple[float, ...] = ()
-    n_weak_directions: int = 5
-    curvature_directions: int = 0
     curvature_step: float = 1.0
-    hessian_max_variables: int = 0
 
     def __post_init__(self):
         def need(ok: bool, key: str, allowed: str):
@@ -132,7 +127,7 @@ class GNConfig:
                 raise UserError(f"config: gn.{key}: must be {allowed}, got {getattr(self, key)!r}")
 
         need(1e-6 <= self.fd_step <= 1e-2, "fd_step", "in [1e-6, 1e-2] m")
-        need(self.restart_margin is None or self.restart_margin >= 0, "restart_margin", ">= 0 m")
+        need(self.column_margin is None or self.column_margin >= 0, "column_margin", ">= 0 m")
         need(self.restart_per in ("parameter", "span"), "restart_per", "'parameter' or 'span'")
         need(self.column_length is None or self.column_length > 0, "column_length", "> 0 m")
         need(
@@ -142,20 +137,16 @@ class GNConfig:
         )
         need(self.multistart_chi2 >= 0, "multistart_chi2", ">= 0")
         for key in (
-            "max_iterations", "max_rejections", "max_swap_rounds", "n_weak_directions",
-            "multistart_starts", "multistart_iterations", "polish_directions", "polish_rounds",
-            "curvature_directions", "hessian_max_variables",
+            "max_iterations", "max_swap_rounds", "multistart_starts", "multistart_iterations",
+            "polish_directions", "polish_rounds", "curvature_directions", "hessian_max_variables",
         ):  # fmt: skip
             v = getattr(self, key)
             need(isinstance(v, int) and v >= 0, key, "an integer >= 0")
-        need(self.max_rejections >= 1, "max_rejections", "an integer >= 1")
         need(0 < self.ftol < 1, "ftol", "in (0, 1)")
         need(self.chi2_tol >= 0, "chi2_tol", ">= 0")
         need(self.xtol > 0, "xtol", "> 0")
         need(self.lambda0 >= 0, "lambda0", ">= 0")
         need(self.max_step is None or self.max_step > 0, "max_step", "> 0 (prior std) or null")
-        need(self.swap_min_difference >= 0, "swap_min_difference", ">= 0 m")
-        need(self.swap_min_decrease >= 0, "swap_min_decrease", ">= 0 (chi2 units)")
         need(0 < self.curvature_step <= 3, "curvature_step", "in (0, 3] posterior std")
         need(
             all(c > 0 for c in self.cutoffs) and list(self.cutoffs) == sorted(self.cutoffs),
@@ -171,11 +162,11 @@ class GNConfig:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> GNConfig:
+        """The config of a ``[gn]`` table: only :data:`USER_OPTIONS`, over the defaults."""
         d = dict(d or {})
-        allowed = set(cls.__dataclass_fields__)
         for k in d:
-            if k not in allowed:
-                raise UserError(f"config: gn.{k}: unknown key (allowed: {sorted(allowed)})")
+            if k not in USER_OPTIONS:
+                raise UserError(f"config: gn.{k}: unknown key (allowed: {sorted(USER_OPTIONS)})")
         if d.get("window_size") == "all":
             d["window_size"] = None
         if "cutoffs" in d:
@@ -184,3 +175,40 @@ class GNConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+# the options of a [gn] table (GNConfig.from_dict), each with its unit and when to change it;
+# the other fields are set in code only
+USER_OPTIONS = {
+    "max_iterations": "accepted steps per descent (15); raise if a window stops on "
+    "max_iterations with the data fit; lower to shorten runs",
+    "chi2_tol": "chi2 units (0.5): least decrease of Phi worth a step; lower for a smooth "
+    "forward, raise if many trial steps are rejected",
+    "cutoffs": "Hz, increasing ([2, 5, 10]): low-pass stages before the full-band fit; [] "
+    "when the start is close (a dense survey)",
+    "window_size": "spans per window (all); 1-2 for long sections (cost per window)",
+    "static_first": "fit the surveys alone first (true); false only to compare",
+    "pair_means_first": "fit twin-pair means before the pairs (false); try with the force "
+    "alone and no survey",
+    "column_margin": "m before a parameter's span where its Jacobian column restarts (20); "
+    "null = full runs, to check restarted columns",
+    "max_swap_rounds": "twin-wire swap rounds per window (6); 0 = no swaps, no multistarts",
+    "multistart_starts": "short descents from swap candidates while a block misfits (3); "
+    "0 = off, more for a start far off",
+    "multistart_chi2": "chi2 per data point (2.0) above which a block is misfit and "
+    "multistarts begin; raise for records with model error",
+    "polish_directions": "weakest posterior directions probed by full runs at the end (4); "
+    "0 = off (cheaper)",
+    "curvature_directions": "weakest directions whose Hessian of Phi is measured for the "
+    "posterior (4; 2 Jacobians each); 0 = the J^T J posterior",
+    "hessian_max_variables": "variables up to which the whole Hessian is measured (24: a "
+    "one-span window and its nuisances); 0 = never",
+}
+
+
+def options_help() -> str:
+    """The ``[gn]`` options, one a line with unit, default and when to change it (CLI help)."""
+    return "\n".join(
+        textwrap.fill(f"{k}: {v}", 96, initial_indent="  ", subsequent_indent="      ")
+        for k, v in USER_OPTIONS.items()
+    )

@@ -7,7 +7,12 @@ import numpy as np
 
 from inverse.gn.state import State, WindowBase
 
-__all__ = ["Descent", "parabola_shrink"]
+__all__ = ["MAX_REJECTIONS", "Descent", "parabola_shrink"]
+
+# consecutive rejected trial steps before a descent stops ("no_decrease"): with the trust
+# radius shrinking to the parabola's minimum (0.1-0.5 of the step) after each, 8 rejections
+# shorten a step by at least 2^8
+MAX_REJECTIONS = 8
 
 
 def parabola_shrink(slope: float, phi0: float, phi1: float) -> float:
@@ -87,7 +92,7 @@ class Descent(WindowBase):
 
         ``stalled`` is None with an accepted state, else why no step was taken: ``"xtol"``
         (step too short), ``"ftol"`` (predicted decrease too small), ``"no_decrease"``
-        (``max_rejections`` trial runs in a row did not lower Phi).
+        (:data:`MAX_REJECTIONS` trial runs in a row did not lower Phi).
 
         The damping follows a trust radius, as MINPACK's ``lmder`` does (Moré 1978): after a
         step whose gain ratio rho (actual / predicted decrease) is at least 0.75 the radius
@@ -98,7 +103,7 @@ class Descent(WindowBase):
         average to reach a step the forward accepts (session 6).
         """
         steps = self._steps(s, J)
-        for _ in range(self.cfg.max_rejections):
+        for _ in range(MAX_REJECTIONS):
             dz, predicted, slope = steps(lam)
             if self.length(dz) < self.cfg.xtol:
                 return s, lam, "xtol"

@@ -10,7 +10,10 @@ from inverse.gn.descent import Descent
 from inverse.gn.state import State
 from inverse.posterior import laplace_covariance
 
-__all__ = ["Globalisation"]
+__all__ = ["SWAP_MIN_DIFFERENCE", "Globalisation"]
+
+# m: twin pairs whose wires differ by less are not swapped (exchanging them changes nothing)
+SWAP_MIN_DIFFERENCE = 1e-4
 
 
 class Globalisation(Descent):
@@ -19,9 +22,9 @@ class Globalisation(Descent):
     def swap_trial(
         self, s: State, J: np.ndarray | None = None
     ) -> tuple[State | None, int, list[State]]:
-        """Best state among the twin-wire swaps (None if none lowers Phi by
-        ``swap_min_decrease``), trials made, and every candidate, the mirror image first, then
-        the most promising first (the starts of :meth:`multistart`).
+        """Best state among the twin-wire swaps (None if none lowers Phi), trials made, and
+        every candidate, the mirror image first, then the most promising first (the starts of
+        :meth:`multistart`).
 
         Promising: with the Jacobian ``J`` at ``s``, the lowest Phi predicted after one
         Levenberg-Marquardt step from the candidate, with the swapped pairs' columns of ``J``
@@ -43,7 +46,7 @@ class Globalisation(Descent):
             ((i, j) for i, j in par.pairs if i in in_window and j in in_window),
             key=lambda p: par.x[p[0]],
         )
-        differ = [abs(s.theta[i] - s.theta[j]) > self.cfg.swap_min_difference for i, j in pairs]
+        differ = [abs(s.theta[i] - s.theta[j]) > SWAP_MIN_DIFFERENCE for i, j in pairs]
         blocks = [
             tuple(range(a, b))
             for a in range(len(pairs))
@@ -128,7 +131,7 @@ class Globalisation(Descent):
 
     def kept_below(self, s: State) -> float:
         """Phi below which a swap or multistart end point replaces ``s``."""
-        return s.objective - self.cfg.swap_min_decrease
+        return s.objective
 
     def polish(self, s: State, J: np.ndarray, stats: dict) -> tuple[State, np.ndarray]:
         """Parabolic moves along the weakest posterior directions, checked by full runs."""

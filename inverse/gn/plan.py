@@ -1,11 +1,10 @@
 """The plan of a Gauss-Newton run: its steps, what each fits and the journal of each.
 
 A run is a list of steps (:func:`gn_steps`), each a call of
-:func:`inverse.gn.window.solve_window` (or of the alignment, or of the joint posterior):
+:func:`inverse.gn.window.solve_window` (or of the joint posterior):
 
 - ``static-w0``, ``static-w1``, ... : the static data (surveys) alone, window by window, when
   static and dynamic data are fitted together (``GNConfig.static_first``);
-- ``align`` : the records' nuisances alone at the start geometry (``GNConfig.align_first``);
 - ``lowpass-2Hz-w0``, ... : frequency continuation, the force records low-passed at each cutoff
   (:mod:`inverse.gn.continuation`); ``pairs-w0``, ... : every twin pair tied to its mean
   (``GNConfig.pair_means_first``, which ties the low-pass steps too);
@@ -35,7 +34,7 @@ class GNStep:
     """One step of a Gauss-Newton run.
 
     label : journal part (``static-w0``, ``lowpass-2Hz-w0``, ``pairs-w0``, ``w0``, ``final``).
-    stage : ``"static"`` (static data only), ``"align"`` (the nuisances alone), ``"lowpass"``
+    stage : ``"static"`` (static data only), ``"lowpass"``
         (all data, the force records low-passed at ``cutoff_hz``), ``"pairs"`` (all data, pair
         means only), ``"all"`` (all data) or ``"joint"`` (the joint posterior after several
         windows: one Jacobian over all parameters, no iteration).
@@ -52,11 +51,9 @@ class GNStep:
     @property
     def task_name(self) -> str:
         """``window-03``, ``window-03-04`` (first and last span), ``static-window-03``,
-        ``lowpass-2Hz-window-03``, ``align-records``, ``joint-posterior``."""
+        ``lowpass-2Hz-window-03``, ``joint-posterior``."""
         if self.stage == "joint":
             return "joint-posterior"
-        if self.stage == "align":
-            return "align-records"
         a, b = self.spans[0], self.spans[-1]
         name = f"window-{a:02d}" if a == b else f"window-{a:02d}-{b:02d}"
         if self.stage == "lowpass":
@@ -82,8 +79,6 @@ def gn_steps(problem: GNProblem, cfg: GNConfig) -> list[GNStep]:
     steps = []
     if cfg.static_first and obs.dynamic and any(not o.dynamic for o in obs.observations):
         steps += [GNStep(f"static-w{k}", "static", w) for k, w in enumerate(plan)]
-    if cfg.align_first and obs.dynamic and obs.n_nuisance:
-        steps.append(GNStep("align", "align", every))
     tied = bool(cfg.pair_means_first and par.pairs and obs.dynamic)
     for c in continuation_cutoffs(cfg.cutoffs, obs):
         steps += [

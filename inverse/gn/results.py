@@ -20,7 +20,10 @@ from inverse.posterior import (
 )
 from inverse.replay import EvaluationCounts
 
-__all__ = ["GNResult", "JointPosterior", "WindowResult", "gn_result"]
+__all__ = ["N_WEAK_DIRECTIONS", "GNResult", "JointPosterior", "WindowResult", "gn_result"]
+
+# weakest posterior directions a result reports (patterns a user can look at)
+N_WEAK_DIRECTIONS = 5
 
 
 @dataclass
@@ -152,7 +155,7 @@ def gn_result(
         cov_gn = np.diag(prior_std**2)
         cov_gn[np.ix_(idx, idx)] = curvature.covariance_gauss_newton
         curvature = replace(curvature, covariance_gauss_newton=cov_gn)
-    weak = weakest_directions(cov[:n_par, :n_par], par.prior_std, cfg.n_weak_directions)
+    weak = weakest_directions(cov[:n_par, :n_par], par.prior_std, N_WEAK_DIRECTIONS)
     bounds = at_bound(
         np.concatenate([theta, nuisance]),
         np.concatenate([par.lower, qlo]),

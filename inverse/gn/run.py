@@ -24,7 +24,7 @@ from inverse.gn.plan import GNStep, gn_steps, step_journal, step_problem
 from inverse.gn.results import GNResult, WindowResult, gn_result
 from inverse.gn.state import GNProblem
 from inverse.gn.ties import TiedEvaluator, pair_tie
-from inverse.gn.window import align_nuisances, joint_posterior, solve_window
+from inverse.gn.window import joint_posterior, solve_window
 from inverse.posterior import block_fit
 from inverse.replay import EvaluationCounts, ReplayingEvaluator
 from inverse.residuals import ObservationSet
@@ -150,18 +150,6 @@ class GNRun:
             summary = _fit_summary(obs, j.residual_w, j.difference, fit.nu)
             record = {"before": summary, "after": summary, "changed": [], "max_change_m": 0.0,
                       "stop_reason": "joint posterior"}  # fmt: skip
-        elif step.stage == "align":
-            q0 = self.nuisance
-            self.nuisance = align_nuisances(problem, self.ev, self.theta, q0, self.cfg)
-            run = self.ev.first_complete  # the one full run, at the start geometry
-            nu = np.array([sl.stop - sl.start for sl in obs.block_slices], dtype=float)
-            d0, d1 = (obs.predict(run, q) - obs.observed for q in (q0, self.nuisance))
-            record = {
-                "before": _fit_summary(obs, obs.whiten(d0), d0, nu),
-                "after": _fit_summary(obs, obs.whiten(d1), d1, nu),
-                "changed": [n.name for n in obs.nuisances], "max_change_m": 0.0,
-                "stop_reason": "records aligned",
-            }  # fmt: skip
         else:
             theta_start = par.clip(self.theta)
             last = step.stage == "all" and not any(t.stage == "joint" for t in self.steps)

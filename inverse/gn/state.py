@@ -101,11 +101,11 @@ class WindowBase:
             th[i] += h
             restart = stop = None
             if not self.static:
-                if cfg.restart_margin is not None:
+                if cfg.column_margin is not None:
                     x_at = par.x[i]
                     if cfg.restart_per == "span":
                         x_at = par.x[par.span == par.span[i]].min()
-                    restart = float(x_at - cfg.restart_margin)
+                    restart = float(x_at - cfg.column_margin)
                 if cfg.column_length is not None:
                     stop = float(par.x[i] + cfg.column_length)
             reqs.append(EvalRequest(th, restart, s.theta.copy(), stop, self.static, True))

@@ -13,17 +13,17 @@ the parameters of a set of spans, keeps the others fixed, and fits them with the
 all the data (the global error). Per iteration:
 
 - one batch of finite-difference Jacobian columns through the Evaluator (forward differences
-  with a fixed step ``fd_step``, 0.2 mm by default), each request restarted at
-  ``x - restart_margin`` from the incumbent's run (causality) and truncated at
+  with a fixed step ``fd_step``, 0.2 mm by default), each request restarted ``column_margin``
+  before the parameter's span from the incumbent's run (causality) and truncated at
   ``x + column_length`` (samples after it are taken from the incumbent: the column has
   decayed); nuisance columns are analytic;
 - a projected Levenberg-Marquardt step (Marquardt scaling; the damping follows a trust
   radius with MINPACK's updates) on the free variables not held at a bound; its trial point
   is evaluated by a FULL run (no restart) and accepted if it lowers Phi;
-- when the descent stalls, the twin-wire swap trial: each run of up to ``swap_block_length``
-  consecutive free pairs exchanged, all in one batch of full runs; the best (or the union of
-  the improving, non-overlapping swaps, if better) is kept if Phi drops, and the descent
-  continues.
+- when the descent stalls, the twin-wire swap trial (:mod:`inverse.gn.globalisation`): each
+  run of up to ``swap_block_length`` consecutive free pairs exchanged, all in one batch of
+  full runs; the best (or the union of the improving, non-overlapping swaps, if better) is
+  kept if Phi drops, and the descent continues.
 
 :func:`inverse.gn.run.identify_gn` runs the windows in order (each starting from the previous
 estimate), then one Jacobian over all parameters at the solution for the joint Laplace
@@ -32,14 +32,11 @@ posterior.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from common.errors import UserError
 from inverse.evaluator import Evaluator
 from inverse.gn.config import GNConfig
-from inverse.gn.continuation import continuation_cutoffs, low_passed_observations
 from inverse.gn.globalisation import Globalisation
 from inverse.gn.posterior import WindowPosterior
 from inverse.gn.results import JointPosterior, WindowResult
@@ -48,7 +45,7 @@ from inverse.posterior import laplace_covariance
 from inverse.replay import EvaluationCounts, ReplayingEvaluator
 from inverse.store import Journal
 
-__all__ = ["Window", "align_nuisances", "jacobian_at", "joint_posterior", "solve_window"]
+__all__ = ["Window", "jacobian_at", "joint_posterior", "solve_window"]
 
 
 class Window(Globalisation, WindowPosterior):
@@ -103,11 +100,7 @@ class Window(Globalisation, WindowPosterior):
             # a descent that used its steps while the data are still misfit is crawling in a
             # wrong basin (twin wires exchanged): that is what the swaps are for
             crawling = reason == "max_iterations" and self.misfits(s)
-            if not (
-                cfg.swap_trials
-                and swap_rounds < cfg.max_swap_rounds
-                and (reason != "max_iterations" or crawling)
-            ):
+            if not (swap_rounds < cfg.max_swap_rounds and (reason != "max_iterations" or crawling)):
                 break
             swap_rounds += 1
             swapped, n, ranked = self.swap_trial(s, J)
@@ -215,26 +208,6 @@ def joint_posterior(
     obs = problem.observations
     difference = obs.predict(s.result, s.nuisance) - obs.observed
     return JointPosterior(J, s.residual_w, difference, cov, s.objective, curvature)
-
-
-def align_nuisances(
-    problem: GNProblem,
-    evaluator: Evaluator,
-    theta: np.ndarray,
-    nuisance: np.ndarray,
-    config: GNConfig | None = None,
-) -> np.ndarray:
-    """The records' nuisances fitted alone at ``theta`` (m), the geometry held (see
-    ``GNConfig.align_first``): one full run; returns the nuisance vector."""
-    cfg = replace(config or GNConfig(), swap_trials=False, multistart_starts=0, polish_directions=0)
-    obs = problem.observations
-    cuts = continuation_cutoffs(cfg.cutoffs, obs)
-    if cuts:
-        problem = GNProblem(problem.parameters, low_passed_observations(obs, cuts[0]))
-    win = Window(problem, _as_replaying(evaluator, None), cfg, np.zeros(0, dtype=int))
-    (s,) = win.full_runs([np.asarray(theta, dtype=float)], [np.asarray(nuisance, dtype=float)])
-    s, _, _ = win.solve(s)
-    return s.nuisance
 
 
 def jacobian_at(

@@ -17,7 +17,33 @@ import numpy as np
 
 from common.lowpass import lowpass
 from inverse.evaluator import EvalRequest, ForwardResult
+from inverse.gn.config import GNConfig
 from inverse.gn.parameters import GNParameters, twin_pairs
+
+# the optimiser's settings for the toys, over GNConfig's (the FE model's) defaults: the toys are
+# smooth and small, so a plain descent with a tight stopping test, columns restarted 5 m before
+# each parameter, no continuation, multistart, polish or measured curvature
+TOY_GN = {
+    "max_iterations": 30,
+    "chi2_tol": 1e-3,
+    "cutoffs": (),
+    "column_margin": 5.0,
+    "restart_per": "parameter",
+    "max_swap_rounds": 3,
+    "multistart_starts": 0,
+    "multistart_chi2": 3.0,
+    "multistart_iterations": 4,
+    "polish_directions": 0,
+    "polish_rounds": 2,
+    "curvature_directions": 0,
+    "hessian_max_variables": 0,
+}
+
+
+def toy_config(**kw) -> GNConfig:
+    """A :class:`GNConfig` for the toys: :data:`TOY_GN` with ``kw`` over it."""
+    return GNConfig(**{**TOY_GN, **kw})
+
 
 SPEED = 192.0 / 3.6  # m/s
 DT = 2e-3  # s

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import base64
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,9 +30,47 @@ from common.errors import UserError
 from inverse.evaluator import EvalRequest, Evaluator, ForwardResult
 from inverse.store import Journal, as_float_list
 
-__all__ = ["EvaluationCounts", "ReplayingEvaluator", "decode_standalone"]
+__all__ = ["EvaluationCounts", "ReplayingEvaluator", "decode_standalone", "replay_batch"]
 
 _RECENT = 8  # evaluated points kept as bases for the diff encoding
+
+
+def replay_batch(
+    journal: Journal | None,
+    first: int,
+    items: Sequence,
+    replay: Callable[[dict, object], object | None],
+    compute: Callable[[list], list],
+    row: Callable[[int, object, object], dict],
+) -> tuple[list, list[int], list[dict]]:
+    """A batch of evaluations ``first, first + 1, ...`` against ``journal``: an item whose row
+    is in the journal (and is this item's) is replayed, the others are computed in one batch
+    and their rows appended (one write + fsync for the batch).
+
+    replay(row, item) : the replayed value, or None if the row is not this item's (the item is
+    then computed again); compute(items) : their results, in order; row(i, item, result) : the
+    journal row of a computed item. Returns ``(out, todo, rows)``: ``out[j]`` the replayed
+    value or the computed result of item j, ``todo`` the computed positions and ``rows`` their
+    journal rows (none without a journal).
+    """
+    out: list = [None] * len(items)
+    todo: list[int] = []
+    for j, item in enumerate(items):
+        rec = journal.get(first + j) if journal is not None else None
+        got = None if rec is None else replay(rec, item)
+        if got is None:
+            todo.append(j)
+        else:
+            out[j] = got
+    rows: list[dict] = []
+    if todo:
+        results = compute([items[j] for j in todo])
+        for j, res in zip(todo, results, strict=True):
+            out[j] = res
+        if journal is not None:
+            rows = [row(first + j, items[j], out[j]) for j in todo]
+            journal.append(rows)
+    return out, todo, rows
 
 
 @dataclass
@@ -181,34 +219,24 @@ class ReplayingEvaluator:
         }
         return ForwardResult(force, float(rec["wall_time"]), dict(rec.get("info", {})), obs)
 
+    def _replayed(self, rec: dict, req: EvalRequest) -> ForwardResult:
+        if not np.array_equal(np.asarray(rec["theta"]), np.asarray(req.theta, float)):
+            raise UserError(
+                f"{self.journal.path}: evaluation {rec['i']} was of another parameter vector "
+                "(a journal of a different run, or of another version of the optimiser):"
+                " move the journal away or write to another --out"
+            )
+        return self._replay(rec)
+
     def map(self, requests: Sequence[EvalRequest]) -> list[ForwardResult]:
-        out: list[ForwardResult | None] = [None] * len(requests)
-        todo: list[int] = []
+        out, todo, _ = replay_batch(
+            self.journal, self._next, requests, self._replayed, self.evaluator.map, self._record
+        )
+        computed = set(todo)
         for j, req in enumerate(requests):
-            i = self._next + j
-            rec = self.journal.get(i) if self.journal is not None else None
-            if rec is not None:
-                if not np.array_equal(np.asarray(rec["theta"]), np.asarray(req.theta, float)):
-                    raise UserError(
-                        f"{self.journal.path}: evaluation {i} was of another parameter vector "
-                        "(a journal of a different run, or of another version of the optimiser):"
-                        " move the journal away or write to another --out"
-                    )
-                out[j] = self._replay(rec)
-                self._count(req, replayed=True)
-            else:
-                todo.append(j)
-        if todo:
-            results = self.evaluator.map([requests[j] for j in todo])
-            for j, res in zip(todo, results, strict=True):
-                out[j] = res
-                self._count(requests[j], replayed=False)
-            if self.journal is not None:
-                self.journal.append(
-                    [self._record(self._next + j, requests[j], out[j]) for j in todo]
-                )
+            self._count(req, replayed=j not in computed)
         for j, req in enumerate(requests):
             self._remember(self._next + j, req, out[j])
         self.wall_time += sum(r.wall_time for r in out)
         self._next += len(requests)
-        return out  # type: ignore[return-value]
+        return out

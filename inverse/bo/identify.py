@@ -24,6 +24,7 @@ from inverse.io import write_dataset_atomic
 from inverse.layout import ParameterLayout
 from inverse.objective import error_fc, windows_for
 from inverse.reference import Reference
+from inverse.replay import replay_batch
 from inverse.store import Journal, as_float_list, journal_path, run_key
 
 __all__ = [
@@ -181,51 +182,49 @@ class _Run:
         if cut:
             values_list = values_list[: max(self.budget - self.i, 0)]
         n = len(values_list)
-        out: list[dict | None] = [None] * n
-        todo = []
-        for j, vals in enumerate(values_list):
-            rec = self.journal.get(self.i + j)
-            if (
-                rec is not None
-                and rec["sub"] == sub
+
+        def replayed(rec: dict, vals) -> dict | None:
+            same = (
+                rec["sub"] == sub
                 and len(rec["values"]) == len(vals)
                 and np.array_equal(np.asarray(rec["values"], dtype=float), vals)
                 and (not keep_force or "force" in rec)
-            ):
-                out[j] = rec
-            else:
-                todo.append(j)
-        forces: dict[int, np.ndarray] = {}
-        if todo:
+            )
+            return rec if same else None
+
+        def compute(values: list) -> list:
             reqs = []
-            for j in todo:
+            for vals in values:
                 theta = incumbent.copy()
-                theta[idx] = values_list[j]
+                theta[idx] = vals
                 reqs.append(EvalRequest(theta, restart_x, incumbent.copy()))
             t0 = time.perf_counter()
             results = self.ev.map(reqs)
             self.t_sim += time.perf_counter() - t0
-            new = []
-            for j, res in zip(todo, results, strict=True):
-                rec = {
-                    "i": self.i + j,
-                    "sub": sub,
-                    "names": list(names),
-                    "values": as_float_list(values_list[j]),
-                    "errors": self.errors_of(res.force),
-                    "wall_time": float(res.wall_time),
-                    "restart_x": restart_x,
-                }
-                if keep_force:
-                    rec["force"] = as_float_list(res.force)
-                forces[j] = np.asarray(res.force, dtype=float)
-                out[j] = rec
-                new.append(rec)
-            self.journal.append(new)
-            self.n_sim += len(todo)
+            return results
+
+        def row(i: int, vals, res) -> dict:
+            rec = {
+                "i": i,
+                "sub": sub,
+                "names": list(names),
+                "values": as_float_list(vals),
+                "errors": self.errors_of(res.force),
+                "wall_time": float(res.wall_time),
+                "restart_x": restart_x,
+            }
+            if keep_force:
+                rec["force"] = as_float_list(res.force)
+            return rec
+
+        out, todo, rows = replay_batch(self.journal, self.i, values_list, replayed, compute, row)
+        for j, rec in zip(todo, rows, strict=True):
+            out[j] = rec
+        self.n_sim += len(todo)
         self.n_replay += n - len(todo)
+        computed = set(todo)
         for j in range(n):
-            out[j] = dict(out[j], replayed=j not in forces)
+            out[j] = dict(out[j], replayed=j not in computed)
         self.records += out
         self.i += n
         if cut:

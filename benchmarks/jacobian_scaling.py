@@ -59,7 +59,9 @@ def child(args) -> None:
     from mpi4py import MPI
 
     from inverse.evaluator import EvalRequest
-    from inverse.gauss_newton import GNConfig, GNProblem, jacobian_at
+    from inverse.gn.config import GNConfig
+    from inverse.gn.state import GNProblem
+    from inverse.gn.window import jacobian_at
     from inverse.mpi_evaluator import MPIEvaluator, serve_forever
     from inverse.posterior import laplace_covariance
     from inverse.residuals import ObservationSet
@@ -112,7 +114,7 @@ def child(args) -> None:
     pos_of = {}
     for i in range(m_all):
         x_at = par.x[par.span == span[i]].min()
-        pos_of[i] = float(x_at - cfg.restart_margin)
+        pos_of[i] = float(x_at - cfg.column_margin)
     print("RESULT " + json.dumps({
         "ranks": comm.size, "columns": int(n_cols), "m_all": int(m_all),
         "t_batch": t_batch, "t_jacobian_at": t_jac, "t_full_run": t_full_run, "t_full": t_full,
@@ -194,7 +196,7 @@ def ask_cost(k_values) -> dict:
     """s of scikit-optimize ``ask(n_points=k)`` on a GP with 8 points (as benchmarks/scaling.py)."""
     import numpy as np
 
-    from inverse.bo import BOConfig, _make_optimizer
+    from inverse.bo.optimiser import BOConfig, _make_optimizer
 
     rng = np.random.default_rng(0)
     bounds = np.array([[-0.025, 0.025], [-0.025, 0.025]])

@@ -2,7 +2,7 @@
 
 ca220-small, span 3's 16 droppers (independent per wire unless ``--draw paired``), through the
 CLI's path (``problem.gn.build_gn`` + ``problem.gn.run_gn``, the ``[gn]`` config of
-``--config`` over ``problem.gn.FE_GN_DEFAULTS`` and the GNConfig defaults). Synthetic references
+``--config`` over the GNConfig defaults). Synthetic references
 and surveys are written to ``--work`` (kept, so that reruns reuse them). One core of a shared
 machine: wall times noisy.
 
@@ -99,7 +99,7 @@ def _identify(fspec, ref, survey, config: dict, out: Path, use_force: bool = Tru
 
 def _figures(res, gn, truth=None) -> dict:
     """Errors, std, coverage of the 95 % intervals (identifiability >= 0.5, not at a bound)."""
-    from inverse.gn_parameters import pair_mean_and_difference
+    from inverse.gn.parameters import pair_mean_and_difference
 
     truth = gn.truth if truth is None else truth
     par = gn.problem.parameters
@@ -353,7 +353,8 @@ def cmd_posterior(args, config) -> None:
     import xarray as xr
 
     from inverse.evaluator import SerialEvaluator
-    from inverse.gauss_newton import GNConfig, _Window
+    from inverse.gn.config import GNConfig
+    from inverse.gn.window import Window
     from inverse.replay import ReplayingEvaluator
     from problem.gn import build_gn, gn_run_config
     from problem.spec import IdentificationSpec, Observation
@@ -379,7 +380,7 @@ def cmd_posterior(args, config) -> None:
         t0 = time.perf_counter()
         covs, ratios = {}, {}
         for label, cfg in variants.items():
-            win = _Window(gn.problem, ev, cfg, np.arange(n))
+            win = Window(gn.problem, ev, cfg, np.arange(n))
             (s0,) = win.full_runs([theta], [q])
             J = win.jacobian(s0)
             covs[label], cv = win.posterior(s0, J)
@@ -447,7 +448,8 @@ def _central_columns(ev, theta: np.ndarray, h: float, value) -> list[np.ndarray]
 def cmd_jacobian(args, config) -> None:
     """Columns as GN computes them (restart variants) against full-run central differences."""
     from inverse.evaluator import SerialEvaluator
-    from inverse.gauss_newton import GNConfig, _Window
+    from inverse.gn.config import GNConfig
+    from inverse.gn.window import Window
     from inverse.replay import ReplayingEvaluator
 
     gn = _force_only_gn(args)
@@ -456,12 +458,12 @@ def cmd_jacobian(args, config) -> None:
     ev = ReplayingEvaluator(SerialEvaluator(gn.forward_factory.build()))
     q0 = obs.initial_nuisance()
     variants = [
-        {"restart_margin": None},
-        {"restart_margin": 60.0, "restart_per": "span"},
-        {"restart_margin": 20.0, "restart_per": "span"},
-        {"restart_margin": 5.0, "restart_per": "span"},
-        {"restart_margin": 30.0},
-        {"restart_margin": 5.0},
+        {"column_margin": None},
+        {"column_margin": 60.0},
+        {"column_margin": 20.0},
+        {"column_margin": 5.0},
+        {"column_margin": 30.0, "restart_per": "parameter"},
+        {"column_margin": 5.0, "restart_per": "parameter"},
     ]
     h = GNConfig().fd_step
     print("| point | columns | max rel. error (norm) | median | runs |\n|---|---|---|---|---|")
@@ -469,7 +471,7 @@ def cmd_jacobian(args, config) -> None:
         cols = _central_columns(ev, theta, h, lambda r: obs.predict(r, q0))
         jc = obs.whiten(np.column_stack(cols))
         for v in variants:
-            win = _Window(gn.problem, ev, GNConfig(**v), np.arange(n))
+            win = Window(gn.problem, ev, GNConfig(**v), np.arange(n))
             (s,) = win.full_runs([theta], [q0])
             j = win.jacobian(s)[:, :n]
             rel = np.linalg.norm(j - jc, axis=0) / np.linalg.norm(jc, axis=0)
@@ -573,9 +575,9 @@ def main() -> None:
         import tomllib
 
         config = tomllib.loads(Path(args.config).read_text())
-    from problem.gn import FE_GN_DEFAULTS
+    from inverse.gn.config import GNConfig
 
-    print(f"[gn] {json.dumps(config.get('gn', {}))} over {json.dumps(FE_GN_DEFAULTS)}")
+    print(f"[gn] {json.dumps(config.get('gn', {}))} over {GNConfig().to_dict()}")
     {"jacobian": cmd_jacobian, "locality": cmd_locality, "worth": cmd_worth,
      "demo-data": cmd_demo_data, "noise": cmd_noise, "nuisance": cmd_nuisance,
      "posterior": cmd_posterior}[args.what](args, config)  # fmt: skip

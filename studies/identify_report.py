@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-from inverse.gn_parameters import pair_mean_and_difference, twin_pairs
+from inverse.gn.parameters import pair_mean_and_difference, twin_pairs
 from problem.report import read_truth
 
 GROUPS = ("L_d", "H_mw", "H_sa", "Y_sa")

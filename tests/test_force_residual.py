@@ -8,8 +8,8 @@ import pytest
 from common.errors import UserError
 from inverse.evaluator import SerialEvaluator
 from inverse.force_residual import check_records_cover, filter_noise, force_block, nyquist_step
-from inverse.gauss_newton import GNProblem
-from inverse.gn_run import identify_gn
+from inverse.gn.run import identify_gn
+from inverse.gn.state import GNProblem
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from tests.support.gn_toys import (
@@ -19,6 +19,7 @@ from tests.support.gn_toys import (
     butter_lowpass,
     dropper_parameters,
     model_grid,
+    toy_config,
 )
 
 
@@ -54,7 +55,9 @@ def test_pure_noise_reference_gives_chi2_per_nu_of_one(whiten):
         obs = RecordObservation(
             "ref", x, x, rec, (10.0, 2490.0), SPEED, DT, 2.0, butter_lowpass, whiten=whiten
         )
-        res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy))
+        res = identify_gn(
+            GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=toy_config()
+        )
         assert res.fit.n[0] > 1900
         assert res.fit.chi2_per_nu[0] == pytest.approx(1.0, abs=0.1)
 

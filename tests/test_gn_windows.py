@@ -1,7 +1,7 @@
-"""Gauss-Newton step by step (problem.gn_windows, what the identify flow runs as task runs) on a
-toy forward: the steps and their names, the result equal to identify_gn's bit for bit (static
-stage, windows, joint posterior), the journals shared with identify_gn, and a failed step that
-is run again replaying its journal."""
+"""Gauss-Newton step by step (inverse.gn.run.GNRun, whose steps the identify flow runs as task
+runs) on a toy forward: the steps and their names, the result equal to identify_gn's bit for bit
+(static stage, windows, joint posterior, pair means), the journals shared with identify_gn, the
+step hook, and a failed step that is run again replaying its journal."""
 
 from __future__ import annotations
 
@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 
 from inverse.evaluator import SerialEvaluator
-from inverse.gauss_newton import GNConfig, GNProblem
-from inverse.gn_run import identify_gn
+from inverse.gn.config import GNConfig
+from inverse.gn.plan import GNStep, gn_steps
+from inverse.gn.run import GNRun, identify_gn
+from inverse.gn.state import GNProblem
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from inverse.survey import Survey, SurveyObservation
 from problem.gn import gn_journal, gn_run_config
-from problem.gn_windows import GNStep, GNWindowRun, gn_steps
 from tests.support.gn_toys import (
     DT,
     SPEED,
@@ -28,9 +29,9 @@ from tests.support.gn_toys import (
     survey_points_every,
 )
 
-# the FE defaults on a toy, but the library's chi2_tol: the toy's windows gain less than the FE
-# default's 0.5 in some stages, and these tests check that every window moves
-CFG = {"gn": {"window_size": 1, "max_iterations": 4, "align_first": True, "chi2_tol": 1e-3}}
+# the defaults on a toy, but a tighter chi2_tol: the toy's windows gain less than the default's
+# 0.5 in some stages, and these tests check that every window moves
+CFG = {"gn": {"window_size": 1, "max_iterations": 4, "chi2_tol": 1e-3}}
 
 
 def _problem(n_spans=2, survey=True):
@@ -55,50 +56,65 @@ def _gn(problem):
     return SimpleNamespace(problem=problem, key="toy-key")
 
 
-def test_the_windowed_run_refuses_pair_means_first(tmp_path):
-    from common.errors import UserError
+def _stepped(prob, evaluator, config: dict, out) -> GNRun:
+    """A run driven step by step on the journals a CLI run with ``config`` writes to ``out``."""
+    cfg = gn_run_config(config)
+    return GNRun(prob, evaluator, cfg, *gn_journal(_gn(prob), cfg, out))
 
-    prob, (par, x, _) = _problem()
-    cfg = {"gn": {**CFG["gn"], "pair_means_first": True}}
-    with pytest.raises(UserError, match="gn.pair_means_first: not available"):
-        GNWindowRun(_gn(prob), SerialEvaluator(CausalToy(par, x)), cfg, tmp_path / "a.nc")
+
+def test_pair_means_first_runs_step_by_step_as_in_identify_gn(tmp_path):
+    prob, (par, x, _) = _problem(survey=False)
+    cfg = {"gn": {**CFG["gn"], "pair_means_first": True, "cutoffs": []}}
+    run = _stepped(prob, SerialEvaluator(CausalToy(par, x)), cfg, tmp_path / "a.nc")
+    assert [s.label for s in run.steps if s.tied] == ["pairs-w0", "pairs-w1"]
+    seen = []
+
+    def hook(step, attempt):
+        seen.append(step.label)
+        return attempt()
+
+    res = identify_gn(prob, SerialEvaluator(CausalToy(par, x)), config=gn_run_config(cfg),
+                      step_runner=hook)  # fmt: skip
+    _run_all(run)
+    assert seen == [s.label for s in run.steps]
+    assert [w.stage for w in res.windows][:2] == ["pairs", "pairs"]
+    np.testing.assert_array_equal(run.result().theta, res.theta)
+    np.testing.assert_array_equal(run.result().covariance, res.covariance)
 
 
 def test_steps_follow_identify_gn_and_are_named_by_span():
     prob, _ = _problem()
-    steps = gn_steps(prob, GNConfig(window_size=1))
+    steps = gn_steps(prob, GNConfig(window_size=1, cutoffs=()))
     assert [s.label for s in steps] == ["static-w0", "static-w1", "w0", "w1", "final"]
     assert [s.task_name for s in steps] == ["static-window-01", "static-window-02", "window-01",
                                             "window-02", "joint-posterior"]  # fmt: skip
-    assert [s.label for s in gn_steps(prob, GNConfig())] == ["static-w0", "w0"]
-    aligned = gn_steps(prob, GNConfig(align_first=True))
-    assert [s.label for s in aligned] == ["static-w0", "align", "w0"]
-    assert aligned[1].task_name == "align-records"
+    assert [s.label for s in gn_steps(prob, GNConfig(cutoffs=()))] == ["static-w0", "w0"]
     assert GNStep("w0", "all", (3, 4)).task_name == "window-03-04"
     steps = gn_steps(prob, GNConfig(window_size=1, cutoffs=[5.0]))
     assert [s.label for s in steps][2:4] == ["lowpass-5Hz-w0", "lowpass-5Hz-w1"]
     assert steps[2].task_name == "lowpass-5Hz-window-01"
     prob1, _ = _problem(survey=False)
-    assert [s.label for s in gn_steps(prob1, GNConfig(window_size=1))] == ["w0", "w1", "final"]
+    plain = GNConfig(window_size=1, cutoffs=())
+    assert [s.label for s in gn_steps(prob1, plain)] == ["w0", "w1", "final"]
     tied = gn_steps(prob, GNConfig(cutoffs=[5.0], pair_means_first=True))
     assert [(s.label, s.tied) for s in tied] == [("static-w0", False), ("lowpass-5Hz-w0", True),
                                                  ("pairs-w0", True), ("w0", False)]  # fmt: skip
     assert [s.stage_name for s in tied] == ["static", "lowpass-5Hz-pairs", "pairs", "all"]
 
 
-def _run_all(run: GNWindowRun) -> list[dict]:
+def _run_all(run: GNRun) -> list[dict]:
     return [run.run_step(s) for s in run.steps]
 
 
 def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     prob, (par, x, pts) = _problem()
-    cfg = gn_run_config(CFG)  # FE defaults: continuation, multistart, polish; and the alignment
+    cfg = gn_run_config(CFG)  # the defaults: continuation, multistart, polish
     assert cfg.cutoffs
     _, key = gn_journal(_gn(prob), cfg, tmp_path / "direct.nc")  # the key a CLI run would use
     direct = identify_gn(prob, SerialEvaluator(CausalToy(par, x, survey_points=pts)), config=cfg,
                          journal_dir=tmp_path / "direct.gn-journal", key=key)  # fmt: skip
     toy = CausalToy(par, x, survey_points=pts)
-    run = GNWindowRun(_gn(prob), SerialEvaluator(toy), CFG, tmp_path / "stepped.nc")
+    run = _stepped(prob, SerialEvaluator(toy), CFG, tmp_path / "stepped.nc")
     records = _run_all(run)
     res = run.result()
     np.testing.assert_array_equal(res.theta, direct.theta)
@@ -111,9 +127,6 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     # per step: the fit got better, counts add up to the run's, changed names are the span's
     for r in records[:-1]:
         assert r["after"]["chi2"] <= r["before"]["chi2"]
-        if r["name"] == "align-records":  # the records' nuisances alone
-            assert r["changed"] == [n.name for n in prob.observations.nuisances]
-            continue
         assert r["changed"] and all(f"s{r['spans'][0]:02d}" in n for n in r["changed"])
     names = [r["name"] for r in records]
     assert "lowpass-2Hz-window-01" in names and "lowpass-10Hz-window-02" in names
@@ -135,25 +148,27 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
 
 def test_a_failed_step_runs_again_from_its_journal(tmp_path):
     prob, (par, x, _) = _problem(survey=False)
-    fresh = GNWindowRun(_gn(prob), SerialEvaluator(CausalToy(par, x)), CFG, tmp_path / "a.nc")
+    fresh = _stepped(prob, SerialEvaluator(CausalToy(par, x)), CFG, tmp_path / "a.nc")
     fresh_records = _run_all(fresh)
-    crashing = CausalToy(par, x, fail_after=60)  # inside window 2
-    run = GNWindowRun(_gn(prob), SerialEvaluator(crashing), CFG, tmp_path / "b.nc")
-    assert [s.label for s in run.steps[:3]] == ["align", "lowpass-2Hz-w0", "lowpass-2Hz-w1"]
-    done = sum(run.run_step(s)["counts"]["simulations"] for s in run.steps[:2])
-    assert crashing.calls < 60
+    sims = [r["counts"]["simulations"] for r in fresh_records]
+    fail_after = sims[0] + sims[1] // 2  # inside the second window
+    crashing = CausalToy(par, x, fail_after=fail_after)
+    run = _stepped(prob, SerialEvaluator(crashing), CFG, tmp_path / "b.nc")
+    assert [s.label for s in run.steps[:2]] == ["lowpass-2Hz-w0", "lowpass-2Hz-w1"]
+    done = run.run_step(run.steps[0])["counts"]["simulations"]
+    assert crashing.calls < fail_after
     with pytest.raises(RuntimeError, match="simulated crash"):
-        run.run_step(run.steps[2])
-    theta_w0 = run.theta.copy()
-    np.testing.assert_array_equal(theta_w0, run.windows[0].theta)  # state kept at the start
+        run.run_step(run.steps[1])
+    np.testing.assert_array_equal(run.theta, run.windows[-1].theta)  # state kept at the start
+    assert len(run.windows) == 1
     run.ev.evaluator = SerialEvaluator(healthy := CausalToy(par, x))
-    second = run.run_step(run.steps[2])
-    for step in run.steps[3:]:
+    second = run.run_step(run.steps[1])
+    for step in run.steps[2:]:
         run.run_step(step)
     # the journal holds the batches finished before the crash (a batch is journaled whole)
     replayed = second["counts"]["replayed"]
-    assert 0 < replayed <= 60 - done
-    assert second["counts"]["simulations"] == fresh_records[2]["counts"]["simulations"]
+    assert 0 < replayed <= fail_after - done
+    assert second["counts"]["simulations"] == sims[1]
     np.testing.assert_array_equal(run.result().theta, fresh.result().theta)
     np.testing.assert_array_equal(run.result().covariance, fresh.result().covariance)
     assert healthy.calls == fresh.ev.counts.simulations - done - replayed

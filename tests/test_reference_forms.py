@@ -71,7 +71,7 @@ def _problem(cache, path, force_std: float = 2.0):
 
 def test_every_form_fits_at_the_truth_and_gives_the_same_estimate(forms):
     from inverse.evaluator import SerialEvaluator
-    from inverse.gauss_newton import jacobian_at
+    from inverse.gn.window import jacobian_at
     from problem.gn import gn_run_config
 
     _, cache, files = forms

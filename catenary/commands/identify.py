@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+import argparse
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from catenary.commands.common import add_case, add_modes, forward_spec, world
 from common.errors import UserError
-from inverse.identify import IdentifyConfig
-from inverse.schedules import ALGORITHMS, build_schedule
+from inverse.bo.identify import IdentifyConfig
+from inverse.bo.schedules import ALGORITHMS, build_schedule
 from problem.identification import build_problem, identify_problem
 from problem.progress import Progress, progress_path, schedule_sizes
 from problem.runs import parse_range
@@ -18,7 +19,14 @@ from problem.spec import IdentificationSpec, Observation
 
 
 def add_parser(sub) -> None:
-    s = sub.add_parser("identify", help="identify geometry from a contact force record (BO)")
+    from inverse.gn.config import options_help
+
+    s = sub.add_parser(
+        "identify",
+        help="identify geometry from contact force records and surveys (BO or GN)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='[gn] options of --config (GN; docs/gauss-newton.md, "Options"):\n' + options_help(),
+    )
     add_case(s)
     s.add_argument(
         "--reference", action="append", default=[],
@@ -41,7 +49,9 @@ def add_parser(sub) -> None:
     s.add_argument("--batch-size", type=int, default=None, help="candidates per BO batch")
     s.add_argument("--n-calls", type=int, default=None, help="simulations per subproblem")
     s.add_argument("--seed", type=int, default=None, help="BO seed")
-    s.add_argument("--config", default=None, help="TOML with [bo] and [schedule] settings")
+    s.add_argument(
+        "--config", default=None, help="TOML with [bo], [schedule] (BO) or [gn] (GN) settings"
+    )
     s.add_argument("--spans", default=None, help="FIRST:LAST spans to identify (case default)")
     s.add_argument(
         "--parameters", default=None, choices=("droppers", "all"),
@@ -98,7 +108,7 @@ def identify_config(args) -> dict:
                 except ValueError:
                     msg = f"--window: a number of spans or 'all', got {args.window!r}"
                     raise UserError(msg) from None
-        from inverse.gauss_newton import GNConfig
+        from inverse.gn.config import GNConfig
 
         try:
             GNConfig.from_dict(gn)
@@ -116,7 +126,7 @@ def run_identify(spec: IdentificationSpec, config: dict, out: str, comm, *, mpi=
                  flow=False, max_evaluations=None, emit=print, gn_options=None):  # fmt: skip
     """Serial, on the MPI ranks of ``comm`` (``mpi``) or as a Prefect flow (``flow``).
 
-    Returns the :class:`~inverse.identify.IdentifyResult` (or the flow's summary dict) on
+    Returns the :class:`~inverse.bo.identify.IdentifyResult` (or the flow's summary dict) on
     rank 0, None on the other ranks."""
     from inverse.evaluator import SerialEvaluator
     from inverse.mpi_evaluator import mpi_evaluator, serve_forever, shutdown_workers
@@ -198,7 +208,7 @@ class GNOutcome:
     """A finished Gauss-Newton run: the problem, the result, the result file."""
 
     gn: object  # problem.gn.GNSetup
-    result: object  # inverse.gauss_newton.GNResult
+    result: object  # inverse.gn.results.GNResult
     out: str
 
     def report(self) -> str:

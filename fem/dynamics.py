@@ -28,7 +28,13 @@ from fem.assembly import linearised_operators
 from fem.dynamic_state import DynamicState
 from fem.elements import hermite_weights
 from fem.errors import UserError
-from fem.newmark_kernel import ModalSystem, run_modal
+from fem.newmark_kernel import (
+    CANDIDATE_FIELDS,
+    ModalSystem,
+    candidate_system,
+    run_modal,
+    run_modal_batch,
+)
 from fem.pantograph import pantograph_matrices
 from fem.residual_flexibility import (
     RF_FORMAT,
@@ -52,6 +58,7 @@ __all__ = [
     "modal_system",
     "path_geometry",
     "simulate",
+    "simulate_batch",
     "wire_static_at",
 ]
 
@@ -438,6 +445,26 @@ def modal_system(
     return sys, geo, pm
 
 
+def _candidate_of(shared: ModalSystem, model, static, slack: bool) -> tuple:
+    """The kernel system of ``static`` as a batch member of ``shared`` (same basis, rows,
+    ``basis_static``): its own static wire heights and dropper elongations, computed as
+    :func:`modal_system` computes them; and its :class:`PathGeometry`."""
+    geo = path_geometry(model, static)
+    if slack and len(geo.d_x):
+        e_s = geo.e_s
+    else:
+        e_s = np.zeros(0)
+    arrays = dict(
+        zs_node=geo.us_node,
+        bs_node=geo.bs_node,
+        e_s=np.ascontiguousarray(e_s),
+        c_off=-shared.kappa * np.minimum(e_s, 0.0),
+        act_static=(e_s < 0.0).astype(np.uint8),
+    )
+    assert set(arrays) == set(CANDIDATE_FIELDS)
+    return candidate_system(shared, **arrays), geo
+
+
 def initial_contact(geo: PathGeometry, pm, x0: float) -> tuple[float, np.ndarray, np.ndarray]:
     """Head height H (m) pressing the wires with the static force; per-wire forces (N); z (m)."""
     zs = np.array([geo.static_height(0, x0), geo.static_height(1, x0)])
@@ -564,6 +591,110 @@ def simulate(
     xarray.Dataset with dims time, wire, panto_dof, mast, dropper (see module doc of
     ``fem.dynamics`` and the ``units``/``long_name`` attributes).
     """
+    return _simulate(
+        model,
+        [static],
+        basis,
+        speed_kmh=speed_kmh,
+        n_modes=n_modes,
+        time_step=time_step,
+        x_start=x_start,
+        x_end=x_end,
+        slack=slack,
+        state=state,
+        save_state_at=save_state_at,
+        history=history,
+        window_behind=window_behind,
+        window_ahead=window_ahead,
+        window_steady_arm=window_steady_arm,
+        static_correction=static_correction,
+        residual_band=residual_band,
+        dropper_correction=dropper_correction,
+        float32_rows=float32_rows,
+        basis_static=basis_static,
+    )[0]
+
+
+def simulate_batch(
+    model,
+    statics: list,
+    basis,
+    *,
+    speed_kmh: float | None = None,
+    n_modes: int | None = None,
+    time_step: float | None = None,
+    x_start: float | None = None,
+    x_end: float | None = None,
+    slack: bool = True,
+    state: DynamicState | xr.Dataset | None = None,
+    history: xr.Dataset | None = None,
+    window_behind: float = 20.0,
+    window_ahead: float = 20.0,
+    window_steady_arm: float = 60.0,
+    static_correction: bool = True,
+    residual_band: float = 5.0,
+    dropper_correction: bool = False,
+    float32_rows: bool = True,
+    basis_static=None,
+) -> list[xr.Dataset]:
+    """:func:`simulate` for K static states on one basis, advanced together in one batched
+    time loop (``fem.newmark_kernel.run_modal_batch``): one result per static state, each as
+    its own :func:`simulate` run gives it (to rounding: ``tests/test_batched_kernel.py``).
+
+    The candidates share the basis, ``basis_static`` (required unless K = 1: the dropper rows
+    and the residual flexibility must be the batch's), the time grid and the restart
+    ``state`` (each carried over to its own static state); no ``save_state_at``.
+    ``wall_time_s`` of each result is the batch's time loop divided by K (s).
+    """
+    if len(statics) > 1 and basis_static is None:
+        raise UserError("simulate_batch: basis_static: needed for a batch of static states")
+    return _simulate(
+        model,
+        list(statics),
+        basis,
+        save_state_at=None,
+        speed_kmh=speed_kmh,
+        n_modes=n_modes,
+        time_step=time_step,
+        x_start=x_start,
+        x_end=x_end,
+        slack=slack,
+        state=state,
+        history=history,
+        window_behind=window_behind,
+        window_ahead=window_ahead,
+        window_steady_arm=window_steady_arm,
+        static_correction=static_correction,
+        residual_band=residual_band,
+        dropper_correction=dropper_correction,
+        float32_rows=float32_rows,
+        basis_static=basis_static,
+    )
+
+
+def _simulate(
+    model,
+    statics: list,
+    basis,
+    *,
+    speed_kmh: float | None = None,
+    n_modes: int | None = None,
+    time_step: float | None = None,
+    x_start: float | None = None,
+    x_end: float | None = None,
+    slack: bool = True,
+    state: DynamicState | xr.Dataset | None = None,
+    save_state_at: float | None = None,
+    history: xr.Dataset | None = None,
+    window_behind: float = 20.0,
+    window_ahead: float = 20.0,
+    window_steady_arm: float = 60.0,
+    static_correction: bool = True,
+    residual_band: float = 5.0,
+    dropper_correction: bool = False,
+    float32_rows: bool = True,
+    basis_static=None,
+) -> list[xr.Dataset]:
     case = model.case
     sim = case.simulation
     mast_x = case.mast_x
@@ -583,59 +714,73 @@ def simulate(
     v = v_kmh / 3.6
     if isinstance(state, xr.Dataset):
         state = DynamicState.from_dataset(state)
-    sys, geo, pm = modal_system(
-        model,
-        static,
-        basis,
-        n_modes,
-        slack,
-        static_correction=static_correction,
-        residual_band=residual_band,
-        dropper_correction=dropper_correction,
-        basis_static=basis_static,
-        float32_rows=float32_rows,
-    )
-    xw0 = max(geo.node_x[0], geo.node_x[geo.wire_start[1]])
-    xw1 = min(geo.node_x[geo.wire_start[1] - 1], geo.node_x[-1])
-    a0, a1 = sim.analysis_masts
-    if state is not None:
-        if x_start is not None and abs(x_start - state.x_start) > 1e-12:
-            raise UserError("simulate: x_start: must equal the restart state's x_start")
-        x_start = state.x_start
-    if x_end is None:  # the default end, kept inside the wires
-        x_end = min(time_grid(case).x_end, xw1 - 1e-6)
-    grid = time_grid(case, speed_kmh=v_kmh, time_step=dt, x_start=x_start, x_end=x_end)
-    xs, xe, n_total = grid.x_start, grid.x_end, grid.n_steps
-    if not xw0 <= xs < xe < xw1:
-        raise UserError(
-            f"simulate: x_start/x_end: need {xw0:g} <= x_start < x_end < {xw1:g} m, "
-            f"got {xs:g}, {xe:g}"
-        )
-    if state is None:
-        H, F0w, z0 = initial_contact(geo, pm, xs)
-        state = DynamicState(
-            step=0, time_step=dt, speed=v, x_start=xs, h_ref=H - z0[0],
-            q=np.zeros(sys.n_modes), qd=np.zeros(sys.n_modes), qdd=np.zeros(sys.n_modes),
-            z=z0, zd=np.zeros(3), zdd=np.zeros(3), contact=(F0w > 0).astype(np.uint8),
-            slack=sys.act_static.copy(), window=np.zeros(2, dtype=np.int64),
-            slack_count=np.zeros(len(sys.d_x), dtype=np.int64),
-        )  # fmt: skip
-        # consistent catenary accelerations: the contact forces act from t = 0
-        for w in range(2):
-            dofs, N = geo.hermite_dofs(w, xs)
-            rows = _rows_of(np.asarray(basis.dof, dtype=np.int64), dofs)
-            for r, nw in zip(rows, N, strict=True):
-                if r >= 0:
-                    state.qdd += F0w[w] * nw * sys.Phi[r]
-        first = {"F": F0w, "z": z0, "wire_z": [geo.static_height(0, xs), geo.static_height(1, xs)]}
-    else:
-        if abs(state.time_step - dt) > 0 or abs(state.speed - v) > 1e-12:
-            raise UserError("simulate: state: time_step and speed must equal the saved run's")
-        if state.n_modes != sys.n_modes or len(state.slack) != len(sys.d_x):
-            raise UserError("simulate: state: n_modes / slack setting differ from the saved run")
-        first = None
-        state = follow_static_change(state, geo, pm)
-    run_state = state.copy()  # the kernel advances it in place
+    restart = state
+    cands = []
+    for static in statics:
+        state = restart
+        if not cands:
+            sys, geo, pm = modal_system(
+                model,
+                static,
+                basis,
+                n_modes,
+                slack,
+                static_correction=static_correction,
+                residual_band=residual_band,
+                dropper_correction=dropper_correction,
+                basis_static=basis_static,
+                float32_rows=float32_rows,
+            )
+        else:  # a batch member: the first system with this static state's arrays
+            sys, geo = _candidate_of(cands[0][0], model, static, slack)
+        xw0 = max(geo.node_x[0], geo.node_x[geo.wire_start[1]])
+        xw1 = min(geo.node_x[geo.wire_start[1] - 1], geo.node_x[-1])
+        a0, a1 = sim.analysis_masts
+        if state is not None:
+            if x_start is not None and abs(x_start - state.x_start) > 1e-12:
+                raise UserError("simulate: x_start: must equal the restart state's x_start")
+            x_start = state.x_start
+        if x_end is None:  # the default end, kept inside the wires
+            x_end = min(time_grid(case).x_end, xw1 - 1e-6)
+        grid = time_grid(case, speed_kmh=v_kmh, time_step=dt, x_start=x_start, x_end=x_end)
+        xs, xe, n_total = grid.x_start, grid.x_end, grid.n_steps
+        if not xw0 <= xs < xe < xw1:
+            raise UserError(
+                f"simulate: x_start/x_end: need {xw0:g} <= x_start < x_end < {xw1:g} m, "
+                f"got {xs:g}, {xe:g}"
+            )
+        if state is None:
+            H, F0w, z0 = initial_contact(geo, pm, xs)
+            state = DynamicState(
+                step=0, time_step=dt, speed=v, x_start=xs, h_ref=H - z0[0],
+                q=np.zeros(sys.n_modes), qd=np.zeros(sys.n_modes), qdd=np.zeros(sys.n_modes),
+                z=z0, zd=np.zeros(3), zdd=np.zeros(3), contact=(F0w > 0).astype(np.uint8),
+                slack=sys.act_static.copy(), window=np.zeros(2, dtype=np.int64),
+                slack_count=np.zeros(len(sys.d_x), dtype=np.int64),
+            )  # fmt: skip
+            # consistent catenary accelerations: the contact forces act from t = 0
+            for w in range(2):
+                dofs, N = geo.hermite_dofs(w, xs)
+                rows = _rows_of(np.asarray(basis.dof, dtype=np.int64), dofs)
+                for r, nw in zip(rows, N, strict=True):
+                    if r >= 0:
+                        state.qdd += F0w[w] * nw * sys.Phi[r]
+            first = {
+                "F": F0w,
+                "z": z0,
+                "wire_z": [geo.static_height(0, xs), geo.static_height(1, xs)],
+            }
+        else:
+            if abs(state.time_step - dt) > 0 or abs(state.speed - v) > 1e-12:
+                raise UserError("simulate: state: time_step and speed must equal the saved run's")
+            if state.n_modes != sys.n_modes or len(state.slack) != len(sys.d_x):
+                raise UserError(
+                    "simulate: state: n_modes / slack setting differ from the saved run"
+                )
+            first = None
+            state = follow_static_change(state, geo, pm)
+        cands.append((sys, geo, pm, state, first))
+    state = cands[0][3]
     n_run = n_total - state.step
     if n_run <= 0:
         raise UserError(f"simulate: x_end: {xe:g} m is not past the restart point {state.x:g} m")
@@ -646,74 +791,89 @@ def simulate(
         float32_rows=bool(float32_rows),
     )
     t0 = time.perf_counter()
-    saved = None
-    if save_state_at is not None:
-        n_save = int(np.ceil((save_state_at - xs) / (v * dt) - 1e-9)) - state.step
-        if not 0 < n_save < n_run:
-            raise UserError(f"simulate: save_state_at: {save_state_at} m is outside the run")
-        o1 = run_modal(sys, run_state, n_save, **windows)
-        saved = run_state.copy()
-        saved.wire_static = wire_static_at(geo, saved.x)
-        o2 = run_modal(sys, run_state, n_run - n_save, **windows)
-        outs = [o1, o2]
-    else:
-        outs = [run_modal(sys, run_state, n_run, **windows)]
-    wall = time.perf_counter() - t0
-    steps = np.arange(state.step + 1, n_total + 1)
-    F = np.concatenate([o.force for o in outs])
-    Z = np.concatenate([o.z for o in outs])
-    WZ = np.concatenate([o.wire_z for o in outs])
-    SA = np.concatenate([o.uplift_sa for o in outs])
-    NS = np.concatenate([o.n_slack for o in outs])
-    slack_count = run_state.slack_count
-    n_fail = sum(o.n_fail for o in outs)
-    if first is not None:
-        steps = np.concatenate([[0], steps])
-        F = np.vstack([first["F"], F])
-        Z = np.vstack([first["z"], Z])
-        WZ = np.vstack([first["wire_z"], WZ])
-        SA = np.vstack([np.full(SA.shape[1], np.nan), SA])
-        NS = np.concatenate([[int(sys.act_static.sum())], NS])
-    # uplift per (mast, wire)
-    masts = np.arange(1, case.n_masts + 1)
-    UP = np.full((len(steps), case.n_masts, 2), np.nan)
-    for j in range(len(geo.sa_x)):
-        UP[:, geo.sa_mast[j] - 1, geo.sa_wire[j] - 1] = SA[:, j]
-    counts = np.zeros(len(model.mesh.dropper_x), dtype=np.int64)
-    if slack and len(geo.d_x):
-        counts[geo.d_order] = slack_count
-    ds = _build_dataset(model, steps, dt, xs, v, F, Z, WZ, UP, NS, counts, masts)
-    if history is not None:
-        keep = history.time.values < steps[0] * dt - 0.5 * dt
-        hist = history.drop_vars([k for k in history.data_vars if "time" not in history[k].dims])
-        hist = hist.drop_vars([k for k in ("contact_force_filtered",) if k in hist])
-        ds = xr.concat([hist.isel(time=keep), ds], dim="time", data_vars="minimal",
-                       coords="minimal", compat="override", join="outer")  # fmt: skip
-    _finish(ds, case, dt, f_cut, mast_x[a0 - 1], mast_x[a1 - 1])
-    ds.attrs.update(
-        wall_time_s=wall,
-        simulated_time_s=float(n_run * dt),
-        time_step_s=dt,
-        n_modes=int(sys.n_modes),
-        speed_kmh=v_kmh,
-        x_start_m=xs,
-        x_end_m=float(xs + v * n_total * dt),
-        restart_x_m=float(state.x) if first is None else float("nan"),
-        h_ref_m=float(state.h_ref),
-        active_set_failures=int(n_fail),
-        window_behind_m=window_behind,
-        window_ahead_m=window_ahead,
-        slack=int(bool(slack)),
-        static_correction=int(bool(static_correction)),
-        dropper_correction=int(bool(static_correction and dropper_correction and slack)),
-        residual_band_m=float(residual_band),
-        float32_rows=int(bool(float32_rows)),
-        basis_fingerprint=str(getattr(basis, "fingerprint", "")),
-    )
-    if saved is not None:
-        ds = ds.merge(saved.to_dataset(), combine_attrs="override")
-        ds.attrs.update(saved.to_dataset().attrs)
-    return ds
+    if len(cands) == 1:
+        sys, geo, pm, state, first = cands[0]
+        run_state = state.copy()  # the kernel advances it in place
+        saved = None
+        if save_state_at is not None:
+            n_save = int(np.ceil((save_state_at - xs) / (v * dt) - 1e-9)) - state.step
+            if not 0 < n_save < n_run:
+                raise UserError(f"simulate: save_state_at: {save_state_at} m is outside the run")
+            o1 = run_modal(sys, run_state, n_save, **windows)
+            saved = run_state.copy()
+            saved.wire_static = wire_static_at(geo, saved.x)
+            o2 = run_modal(sys, run_state, n_run - n_save, **windows)
+            outs = [o1, o2]
+        else:
+            outs = [run_modal(sys, run_state, n_run, **windows)]
+        runs = [(outs, run_state, saved)]
+    else:  # one batched loop; no saved state
+        if save_state_at is not None:
+            raise UserError("simulate: save_state_at: not with a batch of static states")
+        run_states = [c[3].copy() for c in cands]
+        batch = run_modal_batch([c[0] for c in cands], run_states, n_run, **windows)
+        runs = [([o], rs, None) for o, rs in zip(batch, run_states, strict=True)]
+    wall = (time.perf_counter() - t0) / len(cands)  # s per candidate
+    results = []
+    for (sys, geo, _pm, state, first), (outs, run_state, saved) in zip(cands, runs, strict=True):
+        steps = np.arange(state.step + 1, n_total + 1)
+        F = np.concatenate([o.force for o in outs])
+        Z = np.concatenate([o.z for o in outs])
+        WZ = np.concatenate([o.wire_z for o in outs])
+        SA = np.concatenate([o.uplift_sa for o in outs])
+        NS = np.concatenate([o.n_slack for o in outs])
+        slack_count = run_state.slack_count
+        n_fail = sum(o.n_fail for o in outs)
+        if first is not None:
+            steps = np.concatenate([[0], steps])
+            F = np.vstack([first["F"], F])
+            Z = np.vstack([first["z"], Z])
+            WZ = np.vstack([first["wire_z"], WZ])
+            SA = np.vstack([np.full(SA.shape[1], np.nan), SA])
+            NS = np.concatenate([[int(sys.act_static.sum())], NS])
+        # uplift per (mast, wire)
+        masts = np.arange(1, case.n_masts + 1)
+        UP = np.full((len(steps), case.n_masts, 2), np.nan)
+        for j in range(len(geo.sa_x)):
+            UP[:, geo.sa_mast[j] - 1, geo.sa_wire[j] - 1] = SA[:, j]
+        counts = np.zeros(len(model.mesh.dropper_x), dtype=np.int64)
+        if slack and len(geo.d_x):
+            counts[geo.d_order] = slack_count
+        ds = _build_dataset(model, steps, dt, xs, v, F, Z, WZ, UP, NS, counts, masts)
+        if history is not None:
+            keep = history.time.values < steps[0] * dt - 0.5 * dt
+            hist = history.drop_vars(
+                [k for k in history.data_vars if "time" not in history[k].dims]
+            )
+            hist = hist.drop_vars([k for k in ("contact_force_filtered",) if k in hist])
+            ds = xr.concat([hist.isel(time=keep), ds], dim="time", data_vars="minimal",
+                           coords="minimal", compat="override", join="outer")  # fmt: skip
+        _finish(ds, case, dt, f_cut, mast_x[a0 - 1], mast_x[a1 - 1])
+        ds.attrs.update(
+            wall_time_s=wall,
+            simulated_time_s=float(n_run * dt),
+            time_step_s=dt,
+            n_modes=int(sys.n_modes),
+            speed_kmh=v_kmh,
+            x_start_m=xs,
+            x_end_m=float(xs + v * n_total * dt),
+            restart_x_m=float(state.x) if first is None else float("nan"),
+            h_ref_m=float(state.h_ref),
+            active_set_failures=int(n_fail),
+            window_behind_m=window_behind,
+            window_ahead_m=window_ahead,
+            slack=int(bool(slack)),
+            static_correction=int(bool(static_correction)),
+            dropper_correction=int(bool(static_correction and dropper_correction and slack)),
+            residual_band_m=float(residual_band),
+            float32_rows=int(bool(float32_rows)),
+            basis_fingerprint=str(getattr(basis, "fingerprint", "")),
+        )
+        if saved is not None:
+            ds = ds.merge(saved.to_dataset(), combine_attrs="override")
+            ds.attrs.update(saved.to_dataset().attrs)
+        results.append(ds)
+    return results
 
 
 def _at(units: str, long_name: str = "") -> dict:

@@ -16,6 +16,10 @@ from fem.dynamic_state import ARRAY_FIELDS
 
 __all__ = [
     "ActiveSet",
+    "BatchOutputs",
+    "BatchState",
+    "BatchStatic",
+    "BatchWork",
     "ContactPoint",
     "ContactWires",
     "Droppers",
@@ -224,3 +228,75 @@ class Update(NamedTuple):
     load: np.ndarray
     uplift: np.ndarray
     z_new: np.ndarray
+
+
+# ---- the batched loop (``fem.kernel_batch``): K candidates over one basis
+
+
+class BatchStatic(NamedTuple):
+    """Each candidate's static arrays (row c = candidate c): z_static, slope_static (K, nodes)
+    static uz (m) and beta (-) at the wire nodes; point_z (K, 2) scratch, the static height at
+    the contact point (m); elongation_static, force_off, slack_static (K, n_d) as in
+    :class:`Droppers`; h_ref (K,) head height at z = 0 (m)."""
+
+    z_static: np.ndarray
+    slope_static: np.ndarray
+    point_z: np.ndarray
+    elongation_static: np.ndarray
+    force_off: np.ndarray
+    slack_static: np.ndarray
+    h_ref: np.ndarray
+
+
+class BatchState(NamedTuple):
+    """The dynamic states of K candidates: q, qd, qdd (n, K) mode-major (column c =
+    candidate c); z, zd, zdd (K, 3); contact (K, 2); slack, slack_count (K, n_d); window
+    (K, 2): row c is candidate c's ``fem.dynamic_state.DynamicState`` array."""
+
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    z: np.ndarray
+    zd: np.ndarray
+    zdd: np.ndarray
+    contact: np.ndarray
+    slack: np.ndarray
+    window: np.ndarray
+    slack_count: np.ndarray
+
+
+class BatchOutputs(NamedTuple):
+    """:class:`Outputs` with a leading candidate axis, and n_fail (K,) failed steps."""
+
+    force: np.ndarray
+    z: np.ndarray
+    wire_z: np.ndarray
+    uplift_sa: np.ndarray
+    n_slack: np.ndarray
+    n_iter: np.ndarray
+    n_fail: np.ndarray
+
+
+class BatchWork(NamedTuple):
+    """Scratch of the batched loop: the single run's (point, flex, pred, active, update; shared
+    or refilled per candidate) and the batch's: psi (2, n) contact rows; h (K,); on (2, K)
+    contact projections; proj (n_d, K) dropper projections; panto (K, 5, 3) per candidate
+    pantograph free, gain, rhs, gaps and projections; forces, actives (K, n_d + 2); load (K,);
+    uplift (n_sa, K); loaded (n_d,) int64 and fu (n_d, K): the loaded dropper rows, forces."""
+
+    point: ContactPoint
+    flex: StepFlexibility
+    pred: Predictor
+    active: ActiveSet
+    update: Update
+    psi: np.ndarray
+    h: np.ndarray
+    on: np.ndarray
+    proj: np.ndarray
+    panto: np.ndarray
+    forces: np.ndarray
+    actives: np.ndarray
+    load: np.ndarray
+    uplift: np.ndarray
+    loaded: np.ndarray
+    fu: np.ndarray

@@ -47,7 +47,7 @@ this machine's bandwidth bound: ``benchmarks/bandwidth.py``, ``docs/readme-kerne
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -55,7 +55,16 @@ from fem import kernel_data as kd
 from fem.dynamic_state import DynamicState
 from fem.kernel_stages import predictor_coefficients, time_loop
 
-__all__ = ["KernelOutput", "ModalSystem", "initial_state", "newmark_coefficients", "run_modal"]
+__all__ = [
+    "CANDIDATE_FIELDS",
+    "KernelOutput",
+    "ModalSystem",
+    "candidate_system",
+    "initial_state",
+    "newmark_coefficients",
+    "run_modal",
+    "run_modal_batch",
+]
 
 
 def newmark_coefficients(omega2: np.ndarray, cdamp: np.ndarray, dt: float) -> np.ndarray:
@@ -284,35 +293,22 @@ def _work_arrays(n_modes: int, n_droppers: int, n_arms: int, wire_start: np.ndar
     return point, flex, pred, active, update
 
 
-def run_modal(
+def _shared_tuples(
     sys: ModalSystem,
     state: DynamicState,
     n_steps: int,
     *,
-    pantograph: bool = True,
-    prescribed_force: tuple[float, float] = (0.0, 0.0),
-    window_behind: float = 20.0,
-    window_ahead: float = 20.0,
-    window_sa: float = 60.0,
-    max_iter: int = 50,
-    float32_rows: bool = True,
-) -> KernelOutput:
-    """Advance ``state`` in place by ``n_steps`` steps of ``state.time_step`` (s).
-
-    The pantograph is at ``x = state.x_start + state.speed * step * state.time_step`` (m).
-    With ``pantograph=False`` the contact forces are the constant ``prescribed_force`` (N per
-    wire, up on the wire) and the pantograph is not integrated. Accelerations in ``state``
-    must be consistent with the forces at its time (zero at rest in the static state).
-    Windows in m (see module doc). ``float32_rows``: read the shape rows and dropper rows in
-    float32 (default; modal states and sums stay float64; about half the memory traffic per
-    step). False: float64 rows. ``state.slack_count`` accumulates the transitions.
-    """
+    pantograph: bool,
+    prescribed_force: tuple[float, float],
+    window_behind: float,
+    window_ahead: float,
+    window_sa: float,
+    max_iter: int,
+    float32_rows: bool,
+) -> tuple:
+    """(ModalStep, ContactWires, Droppers, SteadyArms, Pantograph, Run) of a run of ``sys``
+    from ``state`` (its time grid and ``h_ref``; the static arrays are the system's)."""
     dt, speed, x0 = float(state.time_step), float(state.speed), float(state.x_start)
-    if state.n_modes != sys.n_modes or state.slack.shape[0] != sys.d_x.shape[0]:
-        raise ValueError(
-            f"state has {state.n_modes} modes and {state.slack.shape[0]} droppers, the system "
-            f"{sys.n_modes} and {sys.d_x.shape[0]}"
-        )
     shapes, row_uz, row_beta, sa_row, dropper_rows = sys.kernel_arrays(float32_rows)
     g = newmark_coefficients(sys.omega2, sys.cdamp, dt)
     c_q, c_qd = predictor_coefficients(g, sys.cdamp, dt)
@@ -365,6 +361,43 @@ def run_modal(
         window_steady_arm=float(window_sa),
         max_iter=int(max_iter),
     )
+    return modal, wires, droppers, arms, panto, run
+
+
+def run_modal(
+    sys: ModalSystem,
+    state: DynamicState,
+    n_steps: int,
+    *,
+    pantograph: bool = True,
+    prescribed_force: tuple[float, float] = (0.0, 0.0),
+    window_behind: float = 20.0,
+    window_ahead: float = 20.0,
+    window_sa: float = 60.0,
+    max_iter: int = 50,
+    float32_rows: bool = True,
+) -> KernelOutput:
+    """Advance ``state`` in place by ``n_steps`` steps of ``state.time_step`` (s).
+
+    The pantograph is at ``x = state.x_start + state.speed * step * state.time_step`` (m).
+    With ``pantograph=False`` the contact forces are the constant ``prescribed_force`` (N per
+    wire, up on the wire) and the pantograph is not integrated. Accelerations in ``state``
+    must be consistent with the forces at its time (zero at rest in the static state).
+    Windows in m (see module doc). ``float32_rows``: read the shape rows and dropper rows in
+    float32 (default; modal states and sums stay float64; about half the memory traffic per
+    step). False: float64 rows. ``state.slack_count`` accumulates the transitions.
+    """
+    dt, speed, x0 = float(state.time_step), float(state.speed), float(state.x_start)
+    if state.n_modes != sys.n_modes or state.slack.shape[0] != sys.d_x.shape[0]:
+        raise ValueError(
+            f"state has {state.n_modes} modes and {state.slack.shape[0]} droppers, the system "
+            f"{sys.n_modes} and {sys.d_x.shape[0]}"
+        )
+    modal, wires, droppers, arms, panto, run = _shared_tuples(
+        sys, state, n_steps, pantograph=pantograph, prescribed_force=prescribed_force,
+        window_behind=window_behind, window_ahead=window_ahead, window_sa=window_sa,
+        max_iter=max_iter, float32_rows=float32_rows,
+    )  # fmt: skip
     nsa = sys.sa_x.shape[0]
     out = kd.Outputs(
         force=np.zeros((n_steps, 2)),
@@ -384,3 +417,143 @@ def run_modal(
     n_fail = time_loop(modal, wires, droppers, arms, panto, run, arrays, out, work)
     state.step += int(n_steps)
     return KernelOutput(*out, n_fail=int(n_fail))
+
+
+# the ModalSystem fields a candidate of a batch has of its own (the static state); every other
+# field is the basis's and the path's, shared by the batch
+CANDIDATE_FIELDS = ("zs_node", "bs_node", "e_s", "c_off", "act_static")
+_SHARED_ARRAYS = ("omega2", "cdamp", "Phi", "D", "kappa", "d_x", "node_x", "row_uz", "sa_row")
+
+
+def candidate_system(sys: ModalSystem, **static_arrays) -> ModalSystem:
+    """A copy of ``sys`` with a candidate's static arrays (:data:`CANDIDATE_FIELDS`), sharing
+    the basis, the rows and their caches with ``sys``: a batch member of ``sys``."""
+    bad = set(static_arrays) - set(CANDIDATE_FIELDS)
+    if bad:
+        raise ValueError(f"candidate_system: not a candidate's field: {sorted(bad)}")
+    out = replace(sys, **static_arrays)
+    out._karr_cache = sys._karr_cache if sys._karr_cache is not None else {}
+    sys._karr_cache = out._karr_cache
+    out._gdd_cache = sys._gdd_cache if sys._gdd_cache is not None else {}
+    sys._gdd_cache = out._gdd_cache
+    return out
+
+
+def run_modal_batch(
+    systems: list[ModalSystem],
+    states: list[DynamicState],
+    n_steps: int,
+    *,
+    window_behind: float = 20.0,
+    window_ahead: float = 20.0,
+    window_sa: float = 60.0,
+    max_iter: int = 50,
+    float32_rows: bool = True,
+) -> list[KernelOutput]:
+    """Advance each ``states[c]`` (on ``systems[c]``) in place by ``n_steps`` steps, the K
+    candidates together in one pass over the modes per step (``fem.kernel_batch``).
+
+    The systems must share the basis and the path (made by :func:`candidate_system` from one
+    system) and differ only in :data:`CANDIDATE_FIELDS`; the states must share the time grid
+    (step, time step, speed, x_start) and may differ in everything else. Outputs per candidate
+    as :func:`run_modal` gives them; a candidate's bits do not depend on K or its place.
+    """
+    from fem.kernel_batch import batch_time_loop
+
+    k = len(systems)
+    if k == 0 or len(states) != k:
+        raise ValueError(f"run_modal_batch: {k} systems and {len(states)} states")
+    sys, st0 = systems[0], states[0]
+    for c, (s_c, st) in enumerate(zip(systems, states, strict=True)):
+        for name in _SHARED_ARRAYS:
+            a, b = getattr(s_c, name), getattr(sys, name)
+            if a is not b and not np.array_equal(a, b):
+                raise ValueError(f"run_modal_batch: candidate {c}: {name} differs from the batch's")
+        grid = (st.step, st.time_step, st.speed, st.x_start)
+        if grid != (st0.step, st0.time_step, st0.speed, st0.x_start):
+            raise ValueError(f"run_modal_batch: candidate {c}: another time grid")
+        if st.n_modes != sys.n_modes or st.slack.shape[0] != sys.d_x.shape[0]:
+            raise ValueError(f"run_modal_batch: candidate {c}: state does not fit the system")
+    modal, wires, droppers, arms, panto, run = _shared_tuples(
+        sys, st0, n_steps, pantograph=True, prescribed_force=(0.0, 0.0),
+        window_behind=window_behind, window_ahead=window_ahead, window_sa=window_sa,
+        max_iter=max_iter, float32_rows=float32_rows,
+    )  # fmt: skip
+    x0, speed, dt = float(st0.x_start), float(st0.speed), float(st0.time_step)
+    x_last = x0 + speed * (st0.step + n_steps) * dt
+    for w in range(2):
+        nx = sys.node_x[sys.wire_start[w] : sys.wire_start[w + 1]]
+        if not (nx[0] <= x0 + speed * st0.step * dt and x_last < nx[-1]):
+            raise ValueError(f"pantograph path [{x0}, {x_last}] m leaves contact wire {w + 1}")
+    nd, nsa, n = sys.d_x.shape[0], sys.sa_x.shape[0], sys.n_modes
+
+    def stack(name, src):
+        return np.ascontiguousarray(np.stack([getattr(o, name) for o in src]))
+
+    per = kd.BatchStatic(
+        z_static=stack("zs_node", systems),
+        slope_static=stack("bs_node", systems),
+        point_z=np.zeros((k, 2)),
+        elongation_static=stack("e_s", systems).reshape(k, nd),
+        force_off=stack("c_off", systems).reshape(k, nd),
+        slack_static=stack("act_static", systems).astype(np.uint8).reshape(k, nd),
+        h_ref=np.array([float(st.h_ref) for st in states]),
+    )
+    bs = kd.BatchState(
+        q=np.ascontiguousarray(stack("q", states).T),
+        qd=np.ascontiguousarray(stack("qd", states).T),
+        qdd=np.ascontiguousarray(stack("qdd", states).T),
+        z=stack("z", states),
+        zd=stack("zd", states),
+        zdd=stack("zdd", states),
+        contact=stack("contact", states).astype(np.uint8),
+        slack=stack("slack", states).astype(np.uint8).reshape(k, nd),
+        window=stack("window", states).astype(np.int64),
+        slack_count=stack("slack_count", states).astype(np.int64).reshape(k, nd),
+    )
+    out = kd.BatchOutputs(
+        force=np.zeros((k, n_steps, 2)),
+        z=np.zeros((k, n_steps, 3)),
+        wire_z=np.zeros((k, n_steps, 2)),
+        uplift_sa=np.zeros((k, n_steps, nsa)),
+        n_slack=np.zeros((k, n_steps), dtype=np.int32),
+        n_iter=np.zeros((k, n_steps), dtype=np.int32),
+        n_fail=np.zeros(k, dtype=np.int64),
+    )
+    cap = nd + 2
+    single = _work_arrays(n, nd, nsa, sys.wire_start)
+    work = kd.BatchWork(
+        *single,
+        psi=np.empty((2, n)),
+        h=np.zeros(k),
+        on=np.zeros((2, k)),
+        proj=np.zeros((max(nd, 1), k)),
+        panto=np.zeros((k, 5, 3)),
+        forces=np.zeros((k, cap)),
+        actives=np.zeros((k, cap), dtype=np.uint8),
+        load=np.zeros(k),
+        uplift=np.zeros((max(nsa, 1), k)),
+        loaded=np.zeros(max(nd, 1), dtype=np.int64),
+        fu=np.zeros((max(nd, 1), k)),
+    )
+    batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work)
+    results = []
+    for c, st in enumerate(states):
+        st.q[:] = bs.q[:, c]
+        st.qd[:] = bs.qd[:, c]
+        st.qdd[:] = bs.qdd[:, c]
+        for name in ("z", "zd", "zdd", "contact", "slack", "window", "slack_count"):
+            getattr(st, name)[:] = getattr(bs, name)[c]
+        st.step += int(n_steps)
+        results.append(
+            KernelOutput(
+                force=out.force[c],
+                z=out.z[c],
+                wire_z=out.wire_z[c],
+                uplift_sa=out.uplift_sa[c],
+                n_slack=out.n_slack[c],
+                n_iter=out.n_iter[c],
+                n_fail=int(out.n_fail[c]),
+            )  # fmt: skip
+        )
+    return results

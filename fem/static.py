@@ -427,6 +427,97 @@ def solve_static(
     )
 
 
+def solve_static_batch(
+    model: Model,
+    design: Design,
+    deviations: list[Deviations],
+    comm: MPI.Comm,
+    *,
+    initial: StaticState,
+    prefix: str = "static_",
+    atol: float = 1e-6,
+    max_it: int = 50,
+    max_ratio: float = 0.25,
+    max_step: float = 0.5,
+) -> list[StaticState]:
+    """Static equilibria of K candidates next to one incumbent ``initial``, solved together.
+
+    One factorisation, the incumbent's tangent (:func:`incumbent_tangent`, shared with
+    :func:`solve_static`), and one solve with K right-hand sides per iteration: the first
+    step from ``initial.u`` is each candidate's linearised increment ``-K_t^-1 R_c(u_inc)``,
+    the next ones its Newton corrections with the same factor (modified Newton, steps limited
+    to ``max_step`` m, converged when every residual force is below ``atol`` N, as
+    :func:`fem.newton.modified_newton_solve`). A candidate whose residual stops contracting
+    (by less than ``max_ratio`` in a step) leaves the batch and is solved by its own full
+    Newton from ``initial.u`` (``solve_static(..., u0=initial.u)``, the forward's solve of a
+    candidate). Measured on ``ca220-small`` (as-built incumbent, 0.2 mm columns): the
+    incumbent's tangent does not contract well enough for either kind of column: the
+    messenger / steady-arm columns go 200 N -> 0.5 N -> 1.7e-4 N and stall there (their own
+    full Newton: 200 -> 0.5 -> 1.4e-8 N, 2 iterations); the dropper columns' first step
+    overshoots from any tangent (186 N -> 5e4 N). So on this model every column leaves the
+    batch after one or two steps and the batch costs more than the separate solves; it is
+    kept as the tested route for models whose tangent is closer to the incumbent's. Each
+    result is its own full solve's equilibrium within 1e-9 m (``tests/test_batched_static.py``).
+    """
+    k = len(deviations)
+    if k == 0:
+        return []
+    J = incumbent_tangent(model, initial, comm, prefix)
+    devs = [zero_deviations(model) if d is None else d for d in deviations]
+    L0 = [design.dropper_length + d.dropper for d in devs]
+    delta = [spring_offsets(model, design.hinge_offset, d) for d in devs]
+    u = np.repeat(np.asarray(initial.u, dtype=float)[:, None], k, axis=1)
+    r = np.stack([residual(model, u[:, c], L0[c], delta[c])[0] for c in range(k)], axis=1)
+    history = [[float(np.max(np.abs(r[:, c])))] for c in range(k)]
+    live = [c for c in range(k) if history[c][-1] >= atol]
+    done = {c: 0 for c in range(k) if c not in live}
+    failed = []
+    for it in range(max_it):
+        if not live:
+            break
+        dx = _solve_columns(J, -r[:, live])
+        still = []
+        for j, c in enumerate(live):
+            d = dx[:, j]
+            step = min(1.0, max_step / max(float(np.max(np.abs(d))), 1e-300))
+            u[:, c] += step * d
+            r[:, c] = residual(model, u[:, c], L0[c], delta[c])[0]
+            history[c].append(float(np.max(np.abs(r[:, c]))))
+            if history[c][-1] < atol:
+                done[c] = it + 1
+            elif not history[c][-1] <= max_ratio * history[c][-2]:
+                failed.append(c)
+            else:
+                still.append(c)
+        live = still
+    failed += live  # not converged in max_it: the candidate's own solve decides
+    out: list[StaticState | None] = [None] * k
+    for c in failed:  # the candidate's own full Newton from the incumbent's displacement
+        out[c] = solve_static(model, design, devs[c], comm, prefix=prefix, u0=initial.u,
+                              atol=atol)  # fmt: skip
+    for c, n_it in done.items():
+        report = NewtonReport(n_it, history[c][-1], tuple(history[c]), 0)
+        out[c] = StaticState(
+            u=u[:, c].copy(),
+            dropper_length=L0[c],
+            spring_offset=delta[c],
+            deviations=devs[c],
+            bars=bar_state(model, u[:, c], L0[c]),
+            report=report,
+            provenance=static_provenance(design, devs[c]),
+        )
+    return out
+
+
+def _solve_columns(J: FactorisedJacobian, B: np.ndarray) -> np.ndarray:
+    """``J^-1 B`` for the columns of B (n, m): one banded solve with m right-hand sides, or
+    one PETSc solve per column."""
+    if getattr(J, "_banded", None) is not None:
+        J.n_solves += B.shape[1]
+        return J._banded.solve(B)
+    return np.stack([J.solve(B[:, j]) for j in range(B.shape[1])], axis=1)
+
+
 def anchor_reactions(model: Model, u: np.ndarray) -> np.ndarray:
     """(n_end_nodes, 3) force (N) the end anchors exert on the wires, in mesh.end_nodes order.
 

@@ -639,7 +639,10 @@ def simulate_batch(
 ) -> list[xr.Dataset]:
     """:func:`simulate` for K static states on one basis, advanced together in one batched
     time loop (``fem.newmark_kernel.run_modal_batch``): one result per static state, each as
-    its own :func:`simulate` run gives it (to rounding: ``tests/test_batched_kernel.py``).
+    its own :func:`simulate` run gives it to rounding (``tests/test_batched_kernel.py``: 1e-9 N
+    on the filtered force, equal slack counts). K = 1 runs the batched loop too: a candidate's
+    bits are the same in any batch, of any size, at any place (not those of :func:`simulate`,
+    whose kernel reduces over the modes in another order).
 
     The candidates share the basis, ``basis_static`` (required unless K = 1: the dropper rows
     and the residual flexibility must be the batch's), the time grid and the restart
@@ -652,6 +655,7 @@ def simulate_batch(
         model,
         list(statics),
         basis,
+        batched=True,
         save_state_at=None,
         speed_kmh=speed_kmh,
         n_modes=n_modes,
@@ -677,6 +681,7 @@ def _simulate(
     statics: list,
     basis,
     *,
+    batched: bool = False,
     speed_kmh: float | None = None,
     n_modes: int | None = None,
     time_step: float | None = None,
@@ -791,7 +796,7 @@ def _simulate(
         float32_rows=bool(float32_rows),
     )
     t0 = time.perf_counter()
-    if len(cands) == 1:
+    if not batched:
         sys, geo, pm, state, first = cands[0]
         run_state = state.copy()  # the kernel advances it in place
         saved = None

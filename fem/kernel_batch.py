@@ -64,11 +64,9 @@ def predict_batch(modal, wires, droppers, point, bs, lo, m, psi, h_buf, on, proj
     n, nk = q.shape
     psi_a = psi[0]
     psi_b = psi[1]
-    on_a = on[0]
-    on_b = on[1]
     for c in range(nk):
-        on_a[c] = 0.0
-        on_b[c] = 0.0
+        on[0, c] = 0.0
+        on[1, c] = 0.0
     for k in range(m):
         for c in range(nk):
             proj[k, c] = 0.0
@@ -80,19 +78,16 @@ def predict_batch(modal, wires, droppers, point, bs, lo, m, psi, h_buf, on, proj
         gi = g[i]
         cq = c_q[i]
         cqd = c_qd[i]
-        qi = q[i]
-        qdi = qd[i]
-        qddi = qdd[i]
+        # 2-D indexing, no row views: a view in this loop costs a reference count per mode
         for c in range(nk):
-            hc = cq * qi[c] + cqd * qdi[c] + gi * qddi[c]
+            hc = cq * q[i, c] + cqd * qd[i, c] + gi * qdd[i, c]
             h_buf[c] = hc
-            on_a[c] += pa * hc
-            on_b[c] += pb * hc
+            on[0, c] += pa * hc
+            on[1, c] += pb * hc
         for k in range(m):
             r = drows[lo + k, i]
-            pk = proj[k]
             for c in range(nk):
-                pk[c] += r * h_buf[c]
+                proj[k, c] += r * h_buf[c]
 
 
 @njit(cache=True)
@@ -120,8 +115,6 @@ def update_batch(modal, droppers, wires, arms, bs, psi, lo, loaded, n_loaded, fu
     psi_a = psi[0]
     psi_b = psi[1]
     n, nk = q.shape
-    fa = fc[:, 0]
-    fb = fc[:, 1]
     for j in range(sa[0], sa[1]):
         for c in range(nk):
             up[j, c] = 0.0
@@ -129,30 +122,28 @@ def update_batch(modal, droppers, wires, arms, bs, psi, lo, loaded, n_loaded, fu
         pa = psi_a[i]
         pb = psi_b[i]
         for c in range(nk):
-            load[c] = fa[c] * pa + fb[c] * pb
+            load[c] = fc[c, 0] * pa + fc[c, 1] * pb
         for j in range(n_loaded):
             r = drows[lo + loaded[j], i]
-            fj = fu[j]
             for c in range(nk):
-                load[c] += fj[c] * r
+                load[c] += fu[j, c] * r
         gi = g[i]
         cq = c_q[i]
         cqd = c_qd[i]
-        qi = q[i]
-        qdi = qd[i]
-        qddi = qdd[i]
         for c in range(nk):
-            hc = cq * qi[c] + cqd * qdi[c] + gi * qddi[c]
+            qic = q[i, c]
+            qdic = qd[i, c]
+            qddic = qdd[i, c]
+            hc = cq * qic + cqd * qdic + gi * qddic
             qn = hc + gi * load[c]
-            qddn = a0 * (qn - qi[c]) - a2 * qdi[c] - qddi[c]
-            qdi[c] = qdi[c] + hdt * (qddi[c] + qddn)
-            qddi[c] = qddn
-            qi[c] = qn
+            qddn = a0 * (qn - qic) - a2 * qdic - qddic
+            qd[i, c] = qdic + hdt * (qddic + qddn)
+            qdd[i, c] = qddn
+            q[i, c] = qn
         for j in range(sa[0], sa[1]):
             r = shapes[arms.row[j], i]
-            uj = up[j]
             for c in range(nk):
-                uj[c] += r * qi[c]
+                up[j, c] += r * q[i, c]
 
 
 @njit(cache=True)
@@ -263,6 +254,8 @@ def batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work
         m_u = max(hi_u - lo_u, 0)
         if m_u == 0:
             lo_u = 0
+        if point.element[0] != flex.gram_element[0] or point.element[1] != flex.gram_element[1]:
+            out.stats[4] += 1
         step_flexibility(modal, wires, droppers, point, lo_u, m_u, flex)
         predict_batch(modal, wires, droppers, point, bs, lo_u, m_u, psi, h_buf, on, proj)
         for c in range(nk):
@@ -310,6 +303,10 @@ def batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work
         sa_lo, sa_hi = steady_arm_range(arms, x, run.window_steady_arm)
         sa[0] = sa_lo
         sa[1] = sa_hi
+        out.stats[0] += 1
+        out.stats[1] += m_u
+        out.stats[2] += n_loaded
+        out.stats[3] += sa_hi - sa_lo
         update_batch(modal, droppers, wires, arms, bs, psi, lo_u, loaded, n_loaded, fu, fc,
                      dt, sa, load, up)  # fmt: skip
         for c in range(nk):

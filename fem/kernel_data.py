@@ -266,7 +266,10 @@ class BatchState(NamedTuple):
 
 
 class BatchOutputs(NamedTuple):
-    """:class:`Outputs` with a leading candidate axis, and n_fail (K,) failed steps."""
+    """:class:`Outputs` with a leading candidate axis, n_fail (K,) failed steps, and stats
+    (5,) int64 of the shared traffic: steps, then summed over them the dropper rows projected
+    (the union window), the dropper rows loaded in the update, the steady-arm rows read, and
+    the Gram-sum updates (a new element under the pantograph)."""
 
     force: np.ndarray
     z: np.ndarray
@@ -275,6 +278,7 @@ class BatchOutputs(NamedTuple):
     n_slack: np.ndarray
     n_iter: np.ndarray
     n_fail: np.ndarray
+    stats: np.ndarray
 
 
 class BatchWork(NamedTuple):

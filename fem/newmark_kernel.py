@@ -422,6 +422,8 @@ def run_modal(
 # the ModalSystem fields a candidate of a batch has of its own (the static state); every other
 # field is the basis's and the path's, shared by the batch
 CANDIDATE_FIELDS = ("zs_node", "bs_node", "e_s", "c_off", "act_static")
+# the shared traffic of the last run_modal_batch call (fem.kernel_data.BatchOutputs.stats)
+LAST_BATCH_STATS = np.zeros(5, dtype=np.int64)
 _SHARED_ARRAYS = ("omega2", "cdamp", "Phi", "D", "kappa", "d_x", "node_x", "row_uz", "sa_row")
 
 
@@ -519,6 +521,7 @@ def run_modal_batch(
         n_slack=np.zeros((k, n_steps), dtype=np.int32),
         n_iter=np.zeros((k, n_steps), dtype=np.int32),
         n_fail=np.zeros(k, dtype=np.int64),
+        stats=np.zeros(5, dtype=np.int64),
     )
     cap = nd + 2
     single = _work_arrays(n, nd, nsa, sys.wire_start)
@@ -537,6 +540,7 @@ def run_modal_batch(
         fu=np.zeros((max(nd, 1), k)),
     )
     batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work)
+    LAST_BATCH_STATS[:] = out.stats
     results = []
     for c, st in enumerate(states):
         st.q[:] = bs.q[:, c]

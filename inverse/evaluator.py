@@ -75,6 +75,39 @@ class Evaluator(Protocol):
     def n_workers(self) -> int: ...
 
 
+def evaluate_share(
+    forward: ForwardFunction, requests: Sequence[EvalRequest]
+) -> list[ForwardResult | Exception]:
+    """Results of ``requests`` in their order, in this process: through ``forward.batch``
+    (one call for the whole share: a forward may run candidates together) when the forward
+    has one, else one call per request. A failure is returned in its request's place; a
+    batch that raises is rerun one request at a time, so each failure is its candidate's.
+    ``wall_time`` is filled in where the forward gave none (s)."""
+    requests = list(requests)
+    batch = getattr(forward, "batch", None)
+    if batch is not None and len(requests) > 1:
+        t0 = time.perf_counter()
+        try:
+            results = list(batch(requests))
+        except Exception:  # noqa: BLE001 - rerun one by one below, to name the candidate
+            results = None
+        if results is not None and len(results) == len(requests):
+            share = (time.perf_counter() - t0) / len(requests)
+            return [r if r.wall_time > 0.0 else r.with_wall_time(share) for r in results]
+    out: list[ForwardResult | Exception] = []
+    for req in requests:
+        t0 = time.perf_counter()
+        try:
+            res = forward(req)
+        except Exception as e:  # noqa: BLE001 - returned in the request's place
+            out.append(e)
+            continue
+        if res.wall_time <= 0.0:
+            res = res.with_wall_time(time.perf_counter() - t0)
+        out.append(res)
+    return out
+
+
 class SerialEvaluator:
     """Evaluates requests one after the other in this process."""
 
@@ -87,6 +120,15 @@ class SerialEvaluator:
         return 1
 
     def map(self, requests: Sequence[EvalRequest]) -> list[ForwardResult]:
+        """Results in request order: the forward's ``batch`` when it has one (the first
+        failure raised after the batch), else one call per request (a failure raised at once)."""
+        if getattr(self._forward, "batch", None) is not None:
+            out = evaluate_share(self._forward, requests)
+            for res in out:
+                if isinstance(res, Exception):
+                    raise res
+            self.n_simulations += len(out)
+            return out
         out = []
         for req in requests:
             t0 = time.perf_counter()

@@ -5,8 +5,11 @@ Rank 0 drives (it runs the optimiser and calls :meth:`MPIEvaluator.map`); every 
 :class:`ForwardFactory` (``"module:function"`` + keyword arguments: the rank loads the case,
 static model and modal basis once and keeps them) and evaluates the candidates it is sent.
 Candidate ``j`` of a batch runs on rank ``j % size`` (rank 0 included unless
-``root_computes=False``); each rank runs whole simulations, so the results are the same bit for
-bit as with :class:`~inverse.evaluator.SerialEvaluator` on the same forward.
+``root_computes=False``); each rank gets its share in one call
+(:func:`~inverse.evaluator.evaluate_share`: the forward's ``batch`` when it has one) and runs
+whole simulations, so the results are the same bit for bit as with
+:class:`~inverse.evaluator.SerialEvaluator` on the same forward, provided a candidate's result
+does not depend on the batch it runs in (true of ``problem.forward.CatenaryForward``).
 
 Failures are reported, not hidden: a forward that raises on a worker sends the traceback back and
 the batch fails on rank 0 with :class:`BatchError` naming the candidate and rank; a rank that
@@ -31,7 +34,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 
-from inverse.evaluator import EvalRequest, ForwardFunction, ForwardResult
+from inverse.evaluator import EvalRequest, ForwardFunction, ForwardResult, evaluate_share
 
 __all__ = [
     "BatchError",
@@ -95,15 +98,6 @@ class BatchError(RuntimeError):
         self.failures = failures
 
 
-def _timed(forward: ForwardFunction, req: EvalRequest) -> ForwardResult:
-    """Run one request as SerialEvaluator does (wall time filled in if the forward gave none)."""
-    t0 = time.perf_counter()
-    res = forward(req)
-    if res.wall_time <= 0.0:
-        res = res.with_wall_time(time.perf_counter() - t0)
-    return res
-
-
 def _error_text(exc: BaseException) -> str:
     return "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)).rstrip()
 
@@ -163,15 +157,16 @@ def serve_forever(comm, idle_interval: float = 0.01) -> int:
             raise RuntimeError(f"rank {rank}: unknown message {kind!r} from rank 0")
         _, batch_id, items = msg
         sends = []
-        for j, req in items:
+        if forward is not None:  # the rank's whole share in one call (the forward may batch it)
+            results = evaluate_share(forward, [req for _j, req in items])
+        for i, (j, _req) in enumerate(items):
             if forward is None:
                 reply = ("error", batch_id, j, rank, build_error or "no forward (no 'init' seen)")
+            elif isinstance(results[i], Exception):
+                reply = ("error", batch_id, j, rank, _error_text(results[i]))
             else:
-                try:
-                    reply = ("result", batch_id, j, rank, _timed(forward, req))
-                    n += 1
-                except Exception as e:  # noqa: BLE001 - reported to rank 0
-                    reply = ("error", batch_id, j, rank, _error_text(e))
+                reply = ("result", batch_id, j, rank, results[i])
+                n += 1
             # non-blocking: a large reply (rendezvous protocol) must not wait for rank 0, which
             # may be busy with its own share of the batch
             sends.append(comm.isend(reply, dest=0, tag=TAG_REPLY))
@@ -307,13 +302,15 @@ class MPIEvaluator:
                     self.comm.send(("batch", bid, items), dest=r, tag=TAG_TASK)
         out: list[ForwardResult | None] = [None] * n
         failures: list[tuple[int, int, str]] = []
-        for j in range(n):
-            if owner[j] == 0:
-                try:
-                    out[j] = _timed(self._forward, requests[j])
+        mine = [j for j in range(n) if owner[j] == 0]
+        if mine:  # rank 0's share in one call, as every worker's
+            share = evaluate_share(self._forward, [requests[j] for j in mine])
+            for j, res in zip(mine, share, strict=True):
+                if isinstance(res, Exception):
+                    failures.append((j, 0, _error_text(res)))
+                else:
+                    out[j] = res
                     self.rank_simulations[0] += 1
-                except Exception as e:  # noqa: BLE001 - collected, raised below
-                    failures.append((j, 0, _error_text(e)))
         pending = {j for j in range(n) if owner[j] != 0}
         while pending:
             msg = self._poll(deadline)

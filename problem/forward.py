@@ -144,6 +144,18 @@ class CatenaryForward:
             or restart_x <= x_start + 1.0
         ):
             return simulate(s.model, static, s.basis, x_end=x_end, **kw)
+        base = self._incumbent_run(incumbent_full, restart_x, float64, speed_kmh, kw)
+        self.n_restarts += 1
+        return simulate(s.model, static, s.basis, state=base, history=base, x_end=x_end, **kw)
+
+    def _incumbent_run(
+        self, incumbent_full: np.ndarray, restart_x: float, float64: bool, speed_kmh, kw: dict
+    ) -> xr.Dataset:
+        """The incumbent's run to :data:`BASE_TAIL_M` past ``restart_x`` with its state saved
+        there (made once per incumbent, restart and speed, and cached)."""
+        from fem.dynamics import simulate
+
+        s = self.setup
         key = self._key(incumbent_full, restart_x, float64, speed_kmh)
         base = self._cache.get(key)
         if base is None:  # the incumbent's run up to just past the restart: its history
@@ -155,8 +167,87 @@ class CatenaryForward:
             while len(self._cache) > self._cache_size:
                 self._cache.popitem(last=False)
         self._cache.move_to_end(key)
-        self.n_restarts += 1
-        return simulate(s.model, static, s.basis, state=base, history=base, x_end=x_end, **kw)
+        return base
+
+    def batchable(self, req: EvalRequest) -> bool:
+        """A Jacobian column restarted from its incumbent: it runs in the batched time loop
+        (:meth:`batch`), also alone, so its bits never depend on the batch it came in."""
+        return bool(
+            self.restart
+            and getattr(req, "jacobian", False)
+            and not getattr(req, "static_only", False)
+            and req.restart_x is not None
+            and req.incumbent is not None
+            and req.restart_x > time_grid(self.setup.case).x_start + 1.0
+        )
+
+    def batch(self, requests: list[EvalRequest]) -> list[ForwardResult]:
+        """Results of ``requests`` in their order. The Jacobian columns (:meth:`batchable`)
+        that share an incumbent, a restart point and a stop point run together: their static
+        solves one after the other (as :meth:`static_state`), their dynamics in one batched
+        time loop per speed (``fem.dynamics.simulate_batch``; each column equals its own run
+        to 1e-9 N, and its bits do not depend on the batch). Other requests run one by one."""
+        out: list[ForwardResult | None] = [None] * len(requests)
+        groups: dict[bytes, list[int]] = {}
+        for j, req in enumerate(requests):
+            if not self.batchable(req):
+                out[j] = self._single(req)
+                continue
+            h = hashlib.sha256(np.ascontiguousarray(req.incumbent, dtype=float).tobytes())
+            h.update(np.float64(req.restart_x).tobytes())
+            h.update(np.float64(np.nan if req.stop_x is None else req.stop_x).tobytes())
+            groups.setdefault(h.digest(), []).append(j)
+        for idx in groups.values():
+            for j, res in zip(idx, self._columns([requests[j] for j in idx]), strict=True):
+                out[j] = res
+        return out
+
+    def _columns(self, reqs: list[EvalRequest]) -> list[ForwardResult]:
+        """Jacobian columns sharing incumbent, restart and stop: one batched loop per speed."""
+        from fem.dynamics import simulate_batch
+
+        t0 = time.perf_counter()
+        s = self.setup
+        inc = self.full_theta(reqs[0].incumbent)
+        statics = [self.static_state(self.full_theta(r.theta), inc) for r in reqs]
+        obs: list[dict] = [{} for _ in reqs]
+        if self.survey_points:
+            from problem.surveys import survey_values
+
+            for o, st in zip(obs, statics, strict=True):
+                o["survey"] = survey_values(s.model, st, self.survey_points)
+        case_kmh = s.case.simulation.speed_kmh
+        x_end = self._stop_end(reqs[0].stop_x)
+        stop_x = reqs[0].stop_x
+        forces = [np.zeros(0) for _ in reqs]
+        sim_wall = 0.0
+        for v in self.speeds_kmh:
+            at_case = force_key(v, case_kmh) == "force"
+            kw = {"n_modes": s.n_modes, "basis_static": s.nominal, "float32_rows": False}
+            if not at_case:
+                kw["speed_kmh"] = float(v)
+            base = self._incumbent_run(inc, reqs[0].restart_x, True, None if at_case else v, kw)
+            runs = simulate_batch(s.model, statics, s.basis, state=base, history=base,
+                                  x_end=x_end, **kw)  # fmt: skip
+            self.n_simulations += len(reqs)
+            self.n_restarts += len(reqs)
+            sim_wall += sum(float(ds.attrs.get("wall_time_s", 0.0)) for ds in runs)
+            grid = self.x_grid if at_case else self.grids[v]
+            for c, ds in enumerate(runs):
+                f, h = self.force(ds, grid), self.contact_height(ds, grid)
+                if x_end is not None:
+                    f[grid >= stop_x] = np.nan
+                    h[grid >= stop_x] = np.nan
+                if at_case:
+                    forces[c] = f
+                else:
+                    obs[c][force_key(v, case_kmh)] = f
+                obs[c][height_key(v, case_kmh)] = h
+        k = len(reqs)
+        wall = (time.perf_counter() - t0) / k
+        info = {"restarted": 1, "sim_wall_s": sim_wall / k, "speeds": len(self.speeds_kmh),
+                "batch": k}  # fmt: skip
+        return [ForwardResult(f, wall, dict(info), o) for f, o in zip(forces, obs, strict=True)]
 
     def _stop_end(self, stop_x: float | None) -> float | None:
         """m: where a run asked to stop at ``stop_x`` ends (None: at the normal end)."""
@@ -188,6 +279,13 @@ class CatenaryForward:
         return np.interp(x_grid, ds.x.values, z)
 
     def __call__(self, req: EvalRequest) -> ForwardResult:
+        """Static solve, survey values, and (unless ``req.static_only``) the dynamics; a
+        Jacobian column (:meth:`batchable`) through the batched loop, as a batch of one."""
+        if self.batchable(req):
+            return self._columns([req])[0]
+        return self._single(req)
+
+    def _single(self, req: EvalRequest) -> ForwardResult:
         """Static solve, survey values, and (unless ``req.static_only``) the dynamics.
 
         ``req.jacobian`` runs the float64 modal algebra. With ``req.stop_x`` the run stops

@@ -81,7 +81,6 @@ def test_candidates_lose_contact_and_slacken_differently(batch):
 def test_a_candidate_does_not_depend_on_the_batch(batch):
     """Bit for bit: candidate 3 alone, second of two, last of four."""
     alone = _run(batch, [3])
-    # a batch of one runs the single kernel: compare the batched loop at K = 2 and K = 4
     two = _run(batch, [1, 3])
     four = _run(batch, [0, 1, 2, 3])
     also = _run(batch, [3, 2, 0])
@@ -90,14 +89,19 @@ def test_a_candidate_does_not_depend_on_the_batch(batch):
         np.testing.assert_array_equal(two[1][k].values, four[3][k].values)
         np.testing.assert_array_equal(also[0][k].values, four[3][k].values)
         np.testing.assert_array_equal(two[0][k].values, four[1][k].values)
-    assert np.max(np.abs(alone[0].contact_force_filtered - four[3].contact_force_filtered)) < 1e-9
+        np.testing.assert_array_equal(alone[0][k].values, four[3][k].values)
 
 
-def test_a_batch_of_one_is_the_single_run(batch):
+def test_a_batch_of_one_runs_the_batched_loop(batch):
+    """K = 1 is the batched loop (the same bits as in any batch), equal to the single run to
+    rounding."""
     small, statics, _base, kw, singles = batch
     one = simulate_batch(small.model, [statics[2]], small.basis, **kw)[0]
+    three = simulate_batch(small.model, statics[:3], small.basis, **kw)[2]
     for k in ("contact_force_filtered", "wire_height_at_contact", "dropper_slack_count"):
-        np.testing.assert_array_equal(one[k].values, singles[2][k].values)
+        np.testing.assert_array_equal(one[k].values, three[k].values)
+    df = np.abs(one.contact_force_filtered.values - singles[2].contact_force_filtered.values)
+    assert 0.0 < np.max(df) < 1e-9  # N: the two kernels' reductions differ in order only
 
 
 def test_the_batched_kernel_alone_matches_a_batch_of_one_state(batch):

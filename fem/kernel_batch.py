@@ -5,9 +5,11 @@ position: the Newmark coefficients ``g, c_q, c_qd``, the contact point (element,
 weights, the contact row vectors ``psi_A, psi_B``), the dropper and steady-arm rows, the Gram
 sums of the step flexibility and the pantograph matrices. Per candidate: the static wire
 height and slope at the nodes, the dropper static elongations (and their slack state in the
-static state), the head height ``h_ref``, and the dynamic state. The modal state is stored
-mode-major, ``q[i, c]`` (n, K), so one pass over the modes reads each shared row value once
-and updates all K candidates with it (the loop over candidates innermost, contiguous).
+static state), the head height ``h_ref``, and the dynamic state, ``q[c]`` (K, n). Each pass
+over the modes runs in blocks of :data:`BLOCK` modes: the block's shared rows are computed or
+copied once into a small scratch that stays in cache, then the K candidates run through the
+block one after the other (the candidate loop inside the block loop), so the shared bytes come
+from memory once per step for all K.
 
 Per candidate the scalar stages are those of the single run (``fem.kernel_stages``:
 ``locate_contact`` for its static height, ``dropper_window``, ``predict_pantograph``,
@@ -16,11 +18,12 @@ candidate's arrays; its own contact set, slack state, window and counts. The ste
 flexibility is the single run's ``step_flexibility`` over the union of the candidates'
 windows (its entries depend only on the dropper and the element, not on the window).
 
-Arithmetic order: the passes over the modes are compiled without ``fastmath``, so each
-candidate's sums over the modes run in mode order, elementwise across candidates: a
-candidate's bits do not depend on K or on its place in the batch. The single run's kernel
-reduces with ``fastmath`` (vectorised, reassociated), so a candidate differs from its single
-run by rounding (``tests/test_batched_kernel.py`` asserts 1e-9 N on the filtered force).
+Arithmetic order: every candidate's block goes through the same compiled loops with the same
+trip counts (the block bounds are fixed multiples of :data:`BLOCK`), and its block sums are
+added in block order, so a candidate's bits do not depend on K or on its place in the batch.
+The loops are vectorised (``fastmath``) like the single run's, whose reductions over all the
+modes at once associate differently: a candidate differs from its single run by rounding
+(``tests/test_batched_kernel.py`` asserts 1e-9 N on the filtered force).
 """
 
 from __future__ import annotations
@@ -42,11 +45,18 @@ from fem.kernel_stages import (
 __all__ = ["batch_time_loop"]
 
 
-@njit(cache=True)
-def predict_batch(modal, wires, droppers, point, bs, lo, m, psi, h_buf, on, proj):
+BLOCK = 512  # modes per block: a block's shared rows stay in L1/L2 while the K candidates use them
+
+
+@njit(cache=True, fastmath=True)
+def predict_batch(modal, wires, droppers, point, bs, lo, m, psi, work, on, proj):
     """Shared contact rows ``psi_w`` (n,) and per candidate c the predictor
-    ``h_c = c_q q_c + c_qd qd_c + g qdd_c`` projected on them, ``on[c, w] = psi_w . h_c`` (m),
-    and on the dropper rows ``lo .. lo + m``, ``proj[k, c] = d_{lo+k} . h_c`` (m)."""
+    ``h_c = c_q q_c + c_qd qd_c + g qdd_c`` projected on them, ``on[w, c] = psi_w . h_c`` (m),
+    and on the dropper rows ``lo .. lo + m``, ``proj[k, c] = d_{lo+k} . h_c`` (m).
+
+    Blocks of :data:`BLOCK` modes: per block the shared rows are computed or copied once
+    (``work.rows``), then each candidate's contiguous state runs through the same loops, so a
+    candidate's sums are the same whatever K and its place (block sums added in order)."""
     shapes = wires.shapes
     rows = point.rows
     wt = point.weights
@@ -54,96 +64,120 @@ def predict_batch(modal, wires, droppers, point, bs, lo, m, psi, h_buf, on, proj
     P4, P5, P6, P7 = shapes[rows[4]], shapes[rows[5]], shapes[rows[6]], shapes[rows[7]]
     w0, w1, w2, w3 = wt[0], wt[1], wt[2], wt[3]
     w4, w5, w6, w7 = wt[4], wt[5], wt[6], wt[7]
-    q = bs.q
-    qd = bs.qd
-    qdd = bs.qdd
-    g = modal.g
-    c_q = modal.c_q
-    c_qd = modal.c_qd
-    drows = droppers.rows
-    n, nk = q.shape
-    psi_a = psi[0]
-    psi_b = psi[1]
+    nk, n = bs.q.shape
+    hb = work.h
+    rb = work.rows
     for c in range(nk):
         on[0, c] = 0.0
         on[1, c] = 0.0
     for k in range(m):
         for c in range(nk):
             proj[k, c] = 0.0
-    for i in range(n):
-        pa = w0 * P0[i] + w1 * P1[i] + w2 * P2[i] + w3 * P3[i]
-        pb = w4 * P4[i] + w5 * P5[i] + w6 * P6[i] + w7 * P7[i]
-        psi_a[i] = pa
-        psi_b[i] = pb
-        gi = g[i]
-        cq = c_q[i]
-        cqd = c_qd[i]
-        # 2-D indexing, no row views: a view in this loop costs a reference count per mode
-        for c in range(nk):
-            hc = cq * q[i, c] + cqd * qd[i, c] + gi * qdd[i, c]
-            h_buf[c] = hc
-            on[0, c] += pa * hc
-            on[1, c] += pb * hc
+    for i0 in range(0, n, BLOCK):
+        i1 = min(i0 + BLOCK, n)
+        nb = i1 - i0
+        pa = psi[0, i0:i1]
+        pb = psi[1, i0:i1]
+        Q0, Q1, Q2, Q3 = P0[i0:i1], P1[i0:i1], P2[i0:i1], P3[i0:i1]
+        Q4, Q5, Q6, Q7 = P4[i0:i1], P5[i0:i1], P6[i0:i1], P7[i0:i1]
+        for i in range(nb):
+            pa[i] = w0 * Q0[i] + w1 * Q1[i] + w2 * Q2[i] + w3 * Q3[i]
+            pb[i] = w4 * Q4[i] + w5 * Q5[i] + w6 * Q6[i] + w7 * Q7[i]
         for k in range(m):
-            r = drows[lo + k, i]
-            for c in range(nk):
-                proj[k, c] += r * h_buf[c]
+            src = droppers.rows[lo + k, i0:i1]
+            for i in range(nb):
+                rb[k, i] = src[i]
+        gb = modal.g[i0:i1]
+        cqb = modal.c_q[i0:i1]
+        cqdb = modal.c_qd[i0:i1]
+        for c in range(nk):
+            qc = bs.q[c, i0:i1]
+            qdc = bs.qd[c, i0:i1]
+            qddc = bs.qdd[c, i0:i1]
+            s_a = 0.0
+            s_b = 0.0
+            for i in range(nb):
+                hi = cqb[i] * qc[i] + cqdb[i] * qdc[i] + gb[i] * qddc[i]
+                hb[i] = hi
+                s_a += pa[i] * hi
+                s_b += pb[i] * hi
+            on[0, c] += s_a
+            on[1, c] += s_b
+            for k in range(m):
+                s = 0.0
+                for i in range(nb):
+                    s += rb[k, i] * hb[i]
+                proj[k, c] += s
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def update_batch(modal, droppers, wires, arms, bs, psi, lo, loaded, n_loaded, fu, fc, dt, sa,
-                 load, up):  # fmt: skip
+                 work, up):  # fmt: skip
     """Newmark update of all modes of every candidate with its solved forces, then the
     steady-arm uplift ``Phi[row_sa] . q'`` (m) for the arms ``sa[0] .. sa[1]``.
 
     ``fc`` (K, 2) contact forces; ``fu[j, c]`` the force of dropper ``lo + loaded[j]`` (N,
     zero where the candidate does not monitor it). Per candidate the load is the single run's
-    ``F_A psi_A + F_B psi_B + sum_k f_k d_k`` in dropper order (a zero force adds nothing);
+    ``F_A psi_A + F_B psi_B + sum_k f_k d_k`` in dropper order, skipping zero forces;
     ``q' = h + g load``, ``qdd' = a0 (q' - q) - a2 qd - qdd``, ``qd' = qd + dt/2 (qdd + qdd')``.
+    Blocks of modes as :func:`predict_batch`.
     """
     a0 = 4.0 / (dt * dt)
     a2 = 4.0 / dt
     hdt = 0.5 * dt
-    q = bs.q
-    qd = bs.qd
-    qdd = bs.qdd
-    g = modal.g
-    c_q = modal.c_q
-    c_qd = modal.c_qd
-    drows = droppers.rows
-    shapes = wires.shapes
-    psi_a = psi[0]
-    psi_b = psi[1]
-    n, nk = q.shape
-    for j in range(sa[0], sa[1]):
+    nk, n = bs.q.shape
+    lb = work.load
+    rb = work.rows
+    ab = work.arm_rows
+    s0 = sa[0]
+    n_arms = sa[1] - sa[0]
+    for j in range(n_arms):
         for c in range(nk):
-            up[j, c] = 0.0
-    for i in range(n):
-        pa = psi_a[i]
-        pb = psi_b[i]
-        for c in range(nk):
-            load[c] = fc[c, 0] * pa + fc[c, 1] * pb
+            up[s0 + j, c] = 0.0
+    for i0 in range(0, n, BLOCK):
+        i1 = min(i0 + BLOCK, n)
+        nb = i1 - i0
+        pa = psi[0, i0:i1]
+        pb = psi[1, i0:i1]
         for j in range(n_loaded):
-            r = drows[lo + loaded[j], i]
-            for c in range(nk):
-                load[c] += fu[j, c] * r
-        gi = g[i]
-        cq = c_q[i]
-        cqd = c_qd[i]
+            src = droppers.rows[lo + loaded[j], i0:i1]
+            for i in range(nb):
+                rb[j, i] = src[i]
+        for j in range(n_arms):
+            src = wires.shapes[arms.row[s0 + j], i0:i1]
+            for i in range(nb):
+                ab[j, i] = src[i]
+        gb = modal.g[i0:i1]
+        cqb = modal.c_q[i0:i1]
+        cqdb = modal.c_qd[i0:i1]
         for c in range(nk):
-            qic = q[i, c]
-            qdic = qd[i, c]
-            qddic = qdd[i, c]
-            hc = cq * qic + cqd * qdic + gi * qddic
-            qn = hc + gi * load[c]
-            qddn = a0 * (qn - qic) - a2 * qdic - qddic
-            qd[i, c] = qdic + hdt * (qddic + qddn)
-            qdd[i, c] = qddn
-            q[i, c] = qn
-        for j in range(sa[0], sa[1]):
-            r = shapes[arms.row[j], i]
-            for c in range(nk):
-                up[j, c] += r * q[i, c]
+            fa = fc[c, 0]
+            fb = fc[c, 1]
+            for i in range(nb):
+                lb[i] = fa * pa[i] + fb * pb[i]
+            for j in range(n_loaded):
+                f = fu[j, c]
+                if f != 0.0:
+                    for i in range(nb):
+                        lb[i] += f * rb[j, i]
+            qc = bs.q[c, i0:i1]
+            qdc = bs.qd[c, i0:i1]
+            qddc = bs.qdd[c, i0:i1]
+            for i in range(nb):
+                qi = qc[i]
+                qdi = qdc[i]
+                qddi = qddc[i]
+                hi = cqb[i] * qi + cqdb[i] * qdi + gb[i] * qddi
+                qn = hi + gb[i] * lb[i]
+                qddn = a0 * (qn - qi) - a2 * qdi - qddi
+                qdc[i] = qdi + hdt * (qddi + qddn)
+                qddc[i] = qddn
+                qc[i] = qn
+            for j in range(n_arms):
+                s = 0.0
+                for i in range(nb):
+                    s += ab[j, i] * qc[i]
+                up[s0 + j, c] += s
 
 
 @njit(cache=True)
@@ -220,11 +254,11 @@ def batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work
     ``work`` = :class:`fem.kernel_data.BatchWork` (the single run's scratch plus the batch's).
     """
     point, flex, pred, sys, upd = work.point, work.flex, work.pred, work.active, work.update
-    psi, h_buf, on, proj, pan = work.psi, work.h, work.on, work.proj, work.panto
-    forces, actives, load, up, loaded, fu = (
-        work.forces, work.actives, work.load, work.uplift, work.loaded, work.fu
+    psi, on, proj, pan = work.psi, work.on, work.proj, work.panto
+    forces, actives, up, loaded, fu = (
+        work.forces, work.actives, work.uplift, work.loaded, work.fu
     )  # fmt: skip
-    nk = bs.q.shape[1]
+    nk = bs.q.shape[0]
     dt = run.dt
     los = np.zeros(nk, dtype=np.int64)
     ms = np.zeros(nk, dtype=np.int64)
@@ -257,7 +291,7 @@ def batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work
         if point.element[0] != flex.gram_element[0] or point.element[1] != flex.gram_element[1]:
             out.stats[4] += 1
         step_flexibility(modal, wires, droppers, point, lo_u, m_u, flex)
-        predict_batch(modal, wires, droppers, point, bs, lo_u, m_u, psi, h_buf, on, proj)
+        predict_batch(modal, wires, droppers, point, bs, lo_u, m_u, psi, work, on, proj)
         for c in range(nk):
             lo = los[c]
             m = ms[c]
@@ -308,7 +342,7 @@ def batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work
         out.stats[2] += n_loaded
         out.stats[3] += sa_hi - sa_lo
         update_batch(modal, droppers, wires, arms, bs, psi, lo_u, loaded, n_loaded, fu, fc,
-                     dt, sa, load, up)  # fmt: skip
+                     dt, sa, work, up)  # fmt: skip
         for c in range(nk):
             lo = los[c]
             m = ms[c]

@@ -249,9 +249,9 @@ class BatchStatic(NamedTuple):
 
 
 class BatchState(NamedTuple):
-    """The dynamic states of K candidates: q, qd, qdd (n, K) mode-major (column c =
-    candidate c); z, zd, zdd (K, 3); contact (K, 2); slack, slack_count (K, n_d); window
-    (K, 2): row c is candidate c's ``fem.dynamic_state.DynamicState`` array."""
+    """The dynamic states of K candidates, row c candidate c's ``fem.dynamic_state.DynamicState``
+    array: q, qd, qdd (K, n); z, zd, zdd (K, 3); contact (K, 2); slack, slack_count (K, n_d);
+    window (K, 2)."""
 
     q: np.ndarray
     qd: np.ndarray
@@ -283,10 +283,12 @@ class BatchOutputs(NamedTuple):
 
 class BatchWork(NamedTuple):
     """Scratch of the batched loop: the single run's (point, flex, pred, active, update; shared
-    or refilled per candidate) and the batch's: psi (2, n) contact rows; h (K,); on (2, K)
-    contact projections; proj (n_d, K) dropper projections; panto (K, 5, 3) per candidate
-    pantograph free, gain, rhs, gaps and projections; forces, actives (K, n_d + 2); load (K,);
-    uplift (n_sa, K); loaded (n_d,) int64 and fu (n_d, K): the loaded dropper rows, forces."""
+    or refilled per candidate) and the batch's: psi (2, n) contact rows; h, load (B,) one
+    candidate's predictor and load on a block of B modes; rows (n_d, B), arm_rows (n_sa, B)
+    the block of the dropper and steady-arm rows; on (2, K) contact projections; proj (n_d, K)
+    dropper projections; panto (K, 5, 3) per candidate pantograph free, gain, rhs, gaps and
+    projections; forces, actives (K, n_d + 2); uplift (n_sa, K); loaded (n_d,) int64 and
+    fu (n_d, K): the loaded dropper rows and their forces."""
 
     point: ContactPoint
     flex: StepFlexibility
@@ -295,12 +297,14 @@ class BatchWork(NamedTuple):
     update: Update
     psi: np.ndarray
     h: np.ndarray
+    load: np.ndarray
+    rows: np.ndarray
+    arm_rows: np.ndarray
     on: np.ndarray
     proj: np.ndarray
     panto: np.ndarray
     forces: np.ndarray
     actives: np.ndarray
-    load: np.ndarray
     uplift: np.ndarray
     loaded: np.ndarray
     fu: np.ndarray

@@ -502,9 +502,9 @@ def run_modal_batch(
         h_ref=np.array([float(st.h_ref) for st in states]),
     )
     bs = kd.BatchState(
-        q=np.ascontiguousarray(stack("q", states).T),
-        qd=np.ascontiguousarray(stack("qd", states).T),
-        qdd=np.ascontiguousarray(stack("qdd", states).T),
+        q=stack("q", states),
+        qd=stack("qd", states),
+        qdd=stack("qdd", states),
         z=stack("z", states),
         zd=stack("zd", states),
         zdd=stack("zdd", states),
@@ -525,16 +525,20 @@ def run_modal_batch(
     )
     cap = nd + 2
     single = _work_arrays(n, nd, nsa, sys.wire_start)
+    from fem.kernel_batch import BLOCK
+
     work = kd.BatchWork(
         *single,
         psi=np.empty((2, n)),
-        h=np.zeros(k),
+        h=np.zeros(BLOCK),
+        load=np.zeros(BLOCK),
+        rows=np.zeros((max(nd, 1), BLOCK)),
+        arm_rows=np.zeros((max(nsa, 1), BLOCK)),
         on=np.zeros((2, k)),
         proj=np.zeros((max(nd, 1), k)),
         panto=np.zeros((k, 5, 3)),
         forces=np.zeros((k, cap)),
         actives=np.zeros((k, cap), dtype=np.uint8),
-        load=np.zeros(k),
         uplift=np.zeros((max(nsa, 1), k)),
         loaded=np.zeros(max(nd, 1), dtype=np.int64),
         fu=np.zeros((max(nd, 1), k)),
@@ -543,10 +547,8 @@ def run_modal_batch(
     LAST_BATCH_STATS[:] = out.stats
     results = []
     for c, st in enumerate(states):
-        st.q[:] = bs.q[:, c]
-        st.qd[:] = bs.qd[:, c]
-        st.qdd[:] = bs.qdd[:, c]
-        for name in ("z", "zd", "zdd", "contact", "slack", "window", "slack_count"):
+        for name in ("q", "qd", "qdd", "z", "zd", "zdd", "contact", "slack", "window",
+                     "slack_count"):  # fmt: skip
             getattr(st, name)[:] = getattr(bs, name)[c]
         st.step += int(n_steps)
         results.append(

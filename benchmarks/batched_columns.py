@@ -55,6 +55,55 @@ def _shared_bytes(n: int, stats, row_bytes: int = 8) -> float:
     return coeff + contact + rows + gram_b
 
 
+def _tiled(members, states, t: int):
+    """Members and states on the basis with every mode split into ``t`` equal copies (shapes
+    and modal coordinates / sqrt(t)): the same physics with t times the modes, so the time
+    loop's traffic is that of a t times larger basis."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from fem.newmark_kernel import CANDIDATE_FIELDS, candidate_system
+
+    r = 1.0 / np.sqrt(t)
+    base = members[0][0]
+    big = replace(
+        base,
+        omega2=np.tile(base.omega2, t),
+        cdamp=np.tile(base.cdamp, t),
+        Phi=np.ascontiguousarray(np.tile(base.Phi, (1, t)) * r),
+        D=np.ascontiguousarray(np.tile(base.D, (1, t)) * r),
+        _gdd_cache=None,
+        _karr_cache=None,
+        rows_key=None,
+    )
+    out_m = [(candidate_system(big, **{f: getattr(m, f) for f in CANDIDATE_FIELDS}), g)
+             for m, g in members]  # fmt: skip
+    out_s = []
+    for st in states:
+        x = st.copy()
+        x.q, x.qd, x.qdd = (np.tile(a, t) * r for a in (st.q, st.qd, st.qdd))
+        out_s.append(x)
+    return out_m, out_s
+
+
+def _print_end_to_end(reqs, sep, bat, stat, stat_b, statics, sb, worst, repeat) -> None:
+    import numpy as np
+
+    du = max(float(np.max(np.abs(a.u - b.u))) for a, b in zip(statics, sb, strict=True))
+    k = len(reqs)
+    args = argparse.Namespace(repeat=repeat)
+    print(f"\n{k} columns, end to end (static solves included), best of {args.repeat}:")
+    print(f"  separate (CatenaryForward._single x {k}): {min(sep):.2f} s  (all: "
+          f"{', '.join(f'{v:.2f}' for v in sep)})")  # fmt: skip
+    ratio = min(bat) / min(sep)
+    print(f"  batched  (CatenaryForward.batch):        {min(bat):.2f} s  (all: "
+          f"{', '.join(f'{v:.2f}' for v in bat)}) -> {ratio:.3f} of separate")  # fmt: skip
+    print(f"  of which the {k} static solves (full Newton from the incumbent): {min(stat):.2f} s;"
+          f" solve_static_batch: {min(stat_b):.2f} s (max |du| {du:.1e} m)")  # fmt: skip
+    print(f"  max |F_batch - F_single| over the columns: {worst:.1e} N")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--case", default="ca220-small")
@@ -65,6 +114,8 @@ def main() -> None:
     ap.add_argument("--ks", type=int, nargs="+", default=[1, 2, 4, 8, 16, 19])
     ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--cache-dir", default=None)
+    ap.add_argument("--tile", type=int, default=1)
+    ap.add_argument("--loop-only", action="store_true")
     args = ap.parse_args()
 
     import numpy as np
@@ -109,7 +160,7 @@ def main() -> None:
     sep, bat, stat, stat_b = [], [], [], []
     worst = 0.0
     inc_f = fwd.full_theta(inc)
-    for _ in range(args.repeat):
+    for _ in range(0 if args.loop_only else args.repeat):
         t = time.perf_counter()
         singles = [fwd._single(r) for r in reqs]
         sep.append(time.perf_counter() - t)
@@ -127,18 +178,10 @@ def main() -> None:
         sb = solve_static_batch(setup.model, setup.design, devs, MPI.COMM_SELF,
                                 initial=inc_static)  # fmt: skip
         stat_b.append(time.perf_counter() - t)
-    du = max(float(np.max(np.abs(a.u - b.u))) for a, b in zip(statics, sb, strict=True))
-    k = len(reqs)
-    print(f"\n{k} columns, end to end (static solves included), best of {args.repeat}:")
-    print(f"  separate (CatenaryForward._single x {k}): {min(sep):.2f} s  (all: "
-          f"{', '.join(f'{v:.2f}' for v in sep)})")  # fmt: skip
-    ratio = min(bat) / min(sep)
-    print(f"  batched  (CatenaryForward.batch):        {min(bat):.2f} s  (all: "
-          f"{', '.join(f'{v:.2f}' for v in bat)}) -> {ratio:.3f} of separate")  # fmt: skip
-    print(f"  of which the {k} static solves (full Newton from the incumbent): {min(stat):.2f} s;"
-          f" solve_static_batch: {min(stat_b):.2f} s (max |du| {du:.1e} m)")  # fmt: skip
-    print(f"  max |F_batch - F_single| over the columns: {worst:.1e} N")
-
+    if args.loop_only:
+        statics = [fwd.static_state(fwd.full_theta(r.theta), inc_f) for r in reqs]
+    else:
+        _print_end_to_end(reqs, sep, bat, stat, stat_b, statics, sb, worst, args.repeat)
     # the time loop alone: K candidates in one call vs the single kernel
     s = setup
     shared, _geo, pm = modal_system(s.model, s.nominal, s.basis, s.n_modes,
@@ -149,6 +192,12 @@ def main() -> None:
                                "float32_rows": False})  # fmt: skip
     st0 = DynamicState.from_dataset(base)
     states = [follow_static_change(st0, geo, pm) for _sys, geo in members]
+    if args.tile > 1:
+        members, states = _tiled(members, states, args.tile)
+        n = members[0][0].n_modes
+        t_ = args.tile
+        print(f"\nthe time loop on the basis tiled {t_} times: {n} modes (each mode split "
+              f"into {t_} copies of shape / sqrt({t_}): the same dynamics)")  # fmt: skip
     steps = args.steps
     opts = dict(float32_rows=False)
     run_modal(members[0][0], states[0].copy(), 10, **opts)

@@ -36,8 +36,8 @@ def main() -> None:
     from mpi4py import MPI
 
     from fem.case import load_case
-    from fem.dynamics import modal_system
     from fem.modal_basis import compute_modal_basis
+    from fem.modal_system import modal_system
     from fem.model import discretize
     from fem.static import form_find, solve_static
 

@@ -19,7 +19,7 @@ In one run, alternating, best of ``--repeat``:
   read+write bandwidth measured (``benchmarks/bandwidth.py``'s ``measure``) at the working set
   of each K, so the bound ``bytes / bandwidth`` per candidate-step is of the same run.
 
-Usage: python benchmarks/batched_columns.py [--case ca220-small] [--n-modes N] [--span 3]
+Usage: python -m benchmarks.batched_columns [--case ca220-small] [--n-modes N] [--span 3]
        [--repeat 2] [--ks 1 2 4 8 16 19] [--steps 1500] [--cache-dir DIR]
 """
 
@@ -27,12 +27,8 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("OMPI_MCA_ess_singleton_isolated", "1")
 
 STEP = 2e-4  # m, the finite-difference step of a column
@@ -119,12 +115,13 @@ def main() -> None:
     args = ap.parse_args()
 
     import numpy as np
-    from bandwidth import measure
     from mpi4py import MPI
 
+    from benchmarks.bandwidth import measure
     from fem.dynamic_state import DynamicState
-    from fem.dynamics import _candidate_of, follow_static_change, modal_system
+    from fem.modal_system import batch_member, modal_system
     from fem.newmark_kernel import LAST_BATCH_STATS, run_modal, run_modal_batch
+    from fem.restart import follow_static_change
     from fem.static import solve_static_batch
     from inverse.evaluator import EvalRequest
     from problem.forward import CatenaryForward, sample_grid
@@ -186,7 +183,7 @@ def main() -> None:
     s = setup
     shared, _geo, pm = modal_system(s.model, s.nominal, s.basis, s.n_modes,
                                     basis_static=s.nominal, float32_rows=False)  # fmt: skip
-    members = [_candidate_of(shared, s.model, st, True) for st in statics]
+    members = [batch_member(shared, s.model, st, True) for st in statics]
     base = fwd._incumbent_run(inc_f, restart, True, None,
                               {"n_modes": s.n_modes, "basis_static": s.nominal,
                                "float32_rows": False})  # fmt: skip

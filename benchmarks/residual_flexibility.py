@@ -10,11 +10,12 @@ import time
 import numpy as np
 from mpi4py import MPI
 
-from fem import dynamics as dyn
+from fem import modal_system as msys
 from fem.assembly import linearised_operators
 from fem.case import load_case
 from fem.modal_basis import compute_modal_basis
 from fem.model import discretize
+from fem.path_geometry import path_geometry
 from fem.residual_flexibility import stiffness_inverse
 from fem.static import form_find, solve_static
 
@@ -31,7 +32,7 @@ basis = compute_modal_basis(
 )
 print(f"basis load {time.perf_counter() - t:.2f} s", basis.info.get("source"))
 K, _ = linearised_operators(model, st)
-geo = dyn.path_geometry(model, st)
+geo = path_geometry(model, st)
 dof_x = np.zeros(K.shape[0])
 free = model.dof >= 0
 dof_x[model.dof[free]] = np.broadcast_to(model.mesh.xyz[:, :1], model.dof.shape)[free]
@@ -42,9 +43,9 @@ print(
     f"half-bandwidth {inv.bandwidth} (K: {inv.structural_bandwidth})"
 )
 t = time.perf_counter()
-rf = dyn._compute_residual_flexibility(model, st, basis, 12000, 5.0)
+rf = msys._compute_residual_flexibility(model, st, basis, 12000, 5.0)
 print(f"residual flexibility (contact + droppers, 12000 modes): {time.perf_counter() - t:.2f} s")
 t = time.perf_counter()
-dyn._RF_CACHE.clear()
-dyn.contact_residual_flexibility(model, st, basis, 12000)
+msys._RF_CACHE.clear()
+msys.contact_residual_flexibility(model, st, basis, 12000)
 print(f"from the disk cache: {time.perf_counter() - t:.2f} s")

@@ -21,8 +21,9 @@ import xarray as xr
 from scipy.sparse.linalg import splu
 
 from fem.assembly import linearised_operators
-from fem.dynamics import initial_contact, path_geometry
 from fem.pantograph import pantograph_matrices
+from fem.path_geometry import path_geometry
+from fem.restart import initial_contact
 from fem.signal import lowpass
 from fem.time_grid import time_grid
 

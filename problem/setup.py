@@ -48,7 +48,7 @@ class ForwardSetup:
     @property
     def fingerprint(self) -> str:
         """Identifies the discretisation, basis and restart revision (for journals)."""
-        from fem.dynamics import RESTART_REVISION  # here: importing it loads numba (about 1 s)
+        from fem.restart import RESTART_REVISION
 
         h = hashlib.sha256(self.model.fingerprint().encode())
         h.update(f"restart{RESTART_REVISION}".encode())

@@ -108,14 +108,15 @@ def test_the_batched_kernel_alone_matches_a_batch_of_one_state(batch):
     """``run_modal_batch`` at K = 1 against K = 3 with the same candidate in the middle, and
     the state it leaves equal to the single kernel's to rounding."""
     from fem.dynamic_state import DynamicState
-    from fem.dynamics import _candidate_of, follow_static_change, modal_system
+    from fem.modal_system import batch_member, modal_system
     from fem.newmark_kernel import run_modal, run_modal_batch
+    from fem.restart import follow_static_change
 
     small, statics, base, _kw, _singles = batch
     m = small.model
     shared, _geo, pm = modal_system(m, small.static, small.basis, basis_static=small.static,
                                     float32_rows=False)  # fmt: skip
-    members = [_candidate_of(shared, m, s, True) for s in statics[1:4]]
+    members = [batch_member(shared, m, s, True) for s in statics[1:4]]
     st = DynamicState.from_dataset(base)
     states = [follow_static_change(st, geo, pm) for _sys, geo in members]
     n = 400

@@ -14,7 +14,8 @@ import pytest
 import xarray as xr
 from mpi4py import MPI
 
-from fem.dynamics import DynamicState, simulate
+from fem.dynamic_state import DynamicState
+from fem.dynamics import simulate
 from fem.errors import UserError
 from fem.reference_integrator import simulate_reference
 from fem.static import solve_static, zero_deviations
@@ -100,7 +101,8 @@ def test_restart_reproduces_uninterrupted_run(small):
 def test_saved_state_carries_the_static_wire_height(small, tmp_path):
     """The state saved at 80 m holds both wires' static height and slope there (what a restart
     on another static state needs), through a netCDF file."""
-    from fem.dynamics import modal_system, wire_static_at
+    from fem.modal_system import modal_system
+    from fem.path_geometry import wire_static_at
 
     base = simulate(small.model, small.static, small.basis, x_end=X_END, save_state_at=80.0)
     base.to_netcdf(tmp_path / "run.nc")

@@ -29,7 +29,8 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from fem.dynamics import DynamicState, simulate
+from fem.dynamic_state import DynamicState
+from fem.dynamics import simulate
 from fem.errors import UserError
 from tests.kernel_fixture import RUNS, X_END, dense_small, run_outputs
 

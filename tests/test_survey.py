@@ -154,7 +154,7 @@ def test_survey_height_is_the_forwards_static_height(small):
     bit, at nodes and between them."""
     from mpi4py import MPI
 
-    from fem.dynamics import path_geometry
+    from fem.path_geometry import path_geometry
     from fem.static import solve_static
     from problem.surveys import survey_values
 

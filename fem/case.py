@@ -5,8 +5,9 @@ frozen dataclasses below; every field is validated and a bad file raises :class:
 naming the file, the key and the allowed range.
 
 Each key's type (the annotation), range and units (``spec("> 0", "N")``) are declared once, on
-its field; :func:`fem.case_schema.read_table` validates a file from those declarations. The
-checks that involve more than one key are the functions in :data:`CHECKS`.
+its field (:mod:`fem.case_declarations`); :func:`fem.case_schema.read_table` validates a file
+from those declarations. The checks that involve more than one key are the functions in
+:data:`CHECKS`.
 
 Conventions: x along the track from mast 1 (m), y lateral (m), z up (m). Masts are numbered
 1..n_spans+1; span ``s`` lies between masts ``s`` and ``s+1``.

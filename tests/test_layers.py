@@ -133,7 +133,7 @@ def test_subpackages_are_seen_and_keep_their_layer():
     assert "inverse.gn.state" in GRAPH["inverse.gn.window"]
 
 
-@pytest.mark.parametrize("pkg", ["inverse"])
+@pytest.mark.parametrize("pkg", PACKAGES)
 def test_no_module_above_600_lines(pkg):
     """One concept per module: a module past 600 lines holds several."""
     for f in sorted((ROOT / pkg).rglob("*.py")):

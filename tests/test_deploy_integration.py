@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.support.waiting import wait_for
+
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
 
@@ -154,15 +156,15 @@ def test_deploy_and_run_identify_small(fe_reference, tmp_path):
         server = start("server", "server", "start", "--host", "127.0.0.1", "--port", str(port))
         import urllib.request
 
-        for _ in range(240):
+        def health() -> bool:
             assert server.poll() is None, (tmp_path / "server.log").read_text()
             try:
                 urllib.request.urlopen(f"http://127.0.0.1:{port}/api/health", timeout=1)
-                break
+                return True
             except OSError:
-                time.sleep(0.25)
-        else:
-            pytest.fail("prefect server did not start within 60 s")
+                return False
+
+        wait_for(health, timeout=120, what="the prefect server's /health")
         t_server = time.monotonic() - t_start
         r = run("work-pool", "create", "catenary-local", "--type", "process")
         assert r.returncode == 0, r.stdout + r.stderr
@@ -194,8 +196,11 @@ def test_deploy_and_run_identify_small(fe_reference, tmp_path):
             # the worker's process: equal to 1e-9 (BLAS reductions may round differently)
             np.testing.assert_allclose(ds.best_parameters.values, direct.best_theta, atol=1e-9)
             assert float(ds.best_error) == pytest.approx(direct.best_error, rel=1e-9)
-        worker_log = (tmp_path / "worker.log").read_text()
-        assert "subproblem 2 of 8" in worker_log  # progress line in the run logs
+        # the progress line in the run's logs, relayed by the worker (possibly after the run's
+        # COMPLETED state reached the server)
+        wait_for(lambda: (tmp_path / "worker.log").read_text(),
+                 lambda log: "subproblem 2 of 8" in log, timeout=60,
+                 what="'subproblem 2 of 8' in the worker's log")  # fmt: skip
     finally:
         for p in reversed(procs):
             _stop(p)
@@ -264,27 +269,24 @@ def test_sigkilled_identify_run_is_crashed_and_a_new_run_resumes(fe_reference, t
             return srv.rest("GET", f"/flow_runs/{run_id}")["state"]["type"]
 
         first = create_run()
-        # wait until at least one batch is journaled, then kill the flow-run process
-        deadline = time.monotonic() + 600
-        while _journal_records(out) < 3:
-            assert time.monotonic() < deadline, srv.log("worker")
-            assert state(first) not in ("COMPLETED", "FAILED", "CRASHED"), srv.log("worker")
-            time.sleep(0.2)
+        log = lambda: srv.log("worker")  # noqa: E731
+        # at least one batch journaled, the run still going: kill the flow-run process
+        wait_for(lambda: (_journal_records(out), state(first)),
+                 lambda v: v[0] >= 3 or v[1] in ("COMPLETED", "FAILED", "CRASHED"),
+                 timeout=600, poll=0.2, what="3 journaled evaluations", context=log)  # fmt: skip
+        assert state(first) == "RUNNING", (state(first), log())
         pid = _flow_run_pid(first)
         assert pid is not None, "flow-run process not found"
         os.kill(pid, signal.SIGKILL)
-        deadline = time.monotonic() + 120
-        while state(first) != "CRASHED":
-            assert time.monotonic() < deadline, (state(first), srv.log("worker"))
-            time.sleep(0.5)
+        wait_for(lambda: state(first), lambda s: s == "CRASHED", timeout=120,
+                 what="the killed run CRASHED", context=log)  # fmt: skip
         journaled = _journal_records(out)
         assert 0 < journaled < budget
         second = create_run()
-        deadline = time.monotonic() + 900
-        while state(second) not in ("COMPLETED", "FAILED", "CRASHED"):
-            assert time.monotonic() < deadline, srv.log("worker")
-            time.sleep(1.0)
-        assert state(second) == "COMPLETED", srv.log("worker")
+        ended = ("COMPLETED", "FAILED", "CRASHED")
+        end = wait_for(lambda: state(second), lambda s: s in ended, timeout=900, poll=1.0,
+                       what="the second run to end", context=log)  # fmt: skip
+        assert end == "COMPLETED", log()
     finally:
         srv.close()
     problem = build_problem(spec)

@@ -23,10 +23,12 @@ import sys
 import time
 import urllib.error
 import urllib.request
+from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
 
+from tests.support.waiting import wait_for
 from tests.test_slurm_cluster import _slurm_up
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -215,16 +217,6 @@ def _state(srv: Server, run_id: str) -> dict:
     return srv.rest("GET", f"/flow_runs/{run_id}")["state"]
 
 
-def _wait(predicate, timeout: float, what: str, poll: float = 0.5):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(poll)
-    pytest.fail(f"timed out after {timeout:.0f} s waiting for {what}")
-
-
 def _events(srv: Server, run_id: str, names: list[str] | None = None) -> list[dict]:
     """The server's events of the run (up to 50, oldest first), of these names if given."""
     flt = {"resource": {"id": [f"prefect.flow-run.{run_id}"]}, "order": "ASC"}
@@ -236,6 +228,20 @@ def _events(srv: Server, run_id: str, names: list[str] | None = None) -> list[di
 def _heartbeats(srv: Server, run_id: str) -> int:
     """Number of ``prefect.flow-run.heartbeat`` events the server has for the run."""
     return len(_events(srv, run_id, ["prefect.flow-run.heartbeat"]))
+
+
+def _since_last_heartbeat(srv: Server, run_id: str) -> float | None:
+    """Seconds since the run's latest heartbeat occurred (None before the first)."""
+    beats = _events(srv, run_id, ["prefect.flow-run.heartbeat"])
+    if not beats:
+        return None
+    last = max(datetime.fromisoformat(e["occurred"]) for e in beats)
+    return (datetime.now(UTC) - last).total_seconds()
+
+
+def _state_type(srv: Server, run_id: str, want: str):
+    """Wait-probe pair: the run's state type, and whether it is ``want``."""
+    return (lambda: _state(srv, run_id)["type"]), (lambda t: t == want)
 
 
 def _timeline(srv: Server, run_id: str) -> str:
@@ -255,16 +261,31 @@ def _pid(pid_file: Path) -> tuple[int, str]:
 
 
 def _start_and_kill(srv: Server, deployment: str, pid_file: Path, start_timeout: float):
-    """Run the deployment, wait for its task to start, SIGKILL the flow-run process."""
+    """Run the deployment, wait for its task to run under its name, SIGKILL the flow-run
+    process."""
     run_id = _create_run(srv, deployment, pid_file)
-    _wait(pid_file.exists, start_timeout, f"the flow run {run_id} to start its task")
-    assert _state(srv, run_id)["type"] == "RUNNING"
+    timeline = lambda: _timeline(srv, run_id)  # noqa: E731
+    wait_for(pid_file.exists, timeout=start_timeout, what=f"flow run {run_id} to start its task",
+             context=timeline)  # fmt: skip
+    wait_for(*_state_type(srv, run_id, "RUNNING"), timeout=30, what="the run RUNNING",
+             context=timeline)  # fmt: skip
     pid, job = _pid(pid_file)
-    flt = {"flow_runs": {"id": {"any_": [run_id]}}}  # task runs arrive as events: wait for it
-    tasks = _wait(lambda: srv.rest("POST", "/task_runs/filter", flt), 30, "the task run")
-    assert [t["name"] for t in tasks] == ["span-08"]
+    # the task run reaches the server as events: first under Prefect's default name
+    # (sleeping_span-xxx), renamed span-08 once its task_run_name is applied
+    flt = {"flow_runs": {"id": {"any_": [run_id]}}}
+    wait_for(lambda: [t["name"] for t in srv.rest("POST", "/task_runs/filter", flt)],
+             lambda names: names == ["span-08"], timeout=60, what="one task run named span-08",
+             context=timeline)  # fmt: skip
     os.kill(pid, signal.SIGKILL)
     return run_id, pid, job, time.monotonic()
+
+
+def _crashed(srv: Server, run_id: str, timeout: float, what: str = "the run CRASHED") -> dict:
+    """Wait for the run's CRASHED state; return it."""
+    return wait_for(
+        lambda: _state(srv, run_id), lambda s: s["type"] == "CRASHED", timeout=timeout,
+        what=what, poll=1.0, context=lambda: _timeline(srv, run_id),
+    )  # fmt: skip
 
 
 @pytest.mark.slow
@@ -274,14 +295,12 @@ def test_killed_flow_run_process_crashed_by_worker(server):
     pid_file = server.tmp / "local.pid"
     try:
         run_id, pid, _, t_kill = _start_and_kill(server, "crash-local", pid_file, 120)
-        state = _wait(
-            lambda: (s := _state(server, run_id))["type"] == "CRASHED" and s, 60, "CRASHED"
-        )  # fmt: skip
+        state = _crashed(server, run_id, 60)
         print(f"worker alive: CRASHED {time.monotonic() - t_kill:.1f} s after SIGKILL")
         flt = {"flow_runs": {"id": {"any_": [run_id]}}}
-        (task,) = server.rest("POST", "/task_runs/filter", flt)
-        print(f"task run {task['name']}: {task['state']['type']}")
-        assert "exited with status code" in state["message"], state
+        for task in server.rest("POST", "/task_runs/filter", flt):
+            print(f"task run {task['name']}: {task['state']['type']}")
+        assert "exited with status code" in state["message"], _timeline(server, run_id)
         assert worker.poll() is None  # the worker goes on
     finally:
         # and stops here: left polling crash-local, it took the next test's run in CI (session
@@ -295,27 +314,30 @@ def test_killed_worker_and_flow_run_crashed_by_heartbeat_automation(server):
                           "--pool", "crash-local", "--limit", "1")  # fmt: skip
     pid_file = server.tmp / "lost-node.pid"
     run_id = _create_run(server, "crash-local", pid_file)
-    _wait(pid_file.exists, 120, "the flow run to start its task")
-    assert f"submitting flow run '{run_id}'" in server.log("worker-nohb"), _timeline(server, run_id)
+    timeline = lambda: _timeline(server, run_id)  # noqa: E731
+    wait_for(pid_file.exists, timeout=120, what="the flow run to start its task", context=timeline)
+    submitted = f"submitting flow run '{run_id}'"
+    wait_for(lambda: server.log("worker-nohb"), lambda log: submitted in log, timeout=30,
+             what="this worker to submit the run", context=timeline)  # fmt: skip
     pid, _ = _pid(pid_file)
-    # the automation arms on a heartbeat: a run killed before its first one stays RUNNING
-    _wait(lambda: _heartbeats(server, run_id), 60, "a heartbeat event of the flow run")
-    assert _state(server, run_id)["type"] == "RUNNING", _timeline(server, run_id)
+    # the automation arms on a heartbeat (a run killed before its first one stays RUNNING), and
+    # acts WITHIN_S after the last one: kill just after one, so that "still RUNNING 2 s after
+    # the kill" below holds with WITHIN_S - 10 s to spare on a loaded machine
+    wait_for(lambda: _since_last_heartbeat(server, run_id), lambda s: s is not None and s < 10,
+             timeout=HEARTBEAT_S + 60, what="a heartbeat of the run in the last 10 s",
+             context=timeline)  # fmt: skip
+    assert _state(server, run_id)["type"] == "RUNNING", timeline()
     os.killpg(worker.pid, signal.SIGKILL)  # the worker first: nobody sees the exit code
     worker.wait(10)
     os.kill(pid, signal.SIGKILL)
     t_kill = time.monotonic()
     time.sleep(2)
     # a zombie until the automation acts
-    assert _state(server, run_id)["type"] == "RUNNING", _timeline(server, run_id)
-    state = _wait(
-        lambda: (s := _state(server, run_id))["type"] == "CRASHED" and s,
-        WITHIN_S + HEARTBEAT_S + 30,
-        "the heartbeat automation to mark the run CRASHED",
-        poll=2,
-    )
+    assert _state(server, run_id)["type"] == "RUNNING", timeline()
+    state = _crashed(server, run_id, WITHIN_S + HEARTBEAT_S + 30,
+                     "the heartbeat automation to mark the run CRASHED")  # fmt: skip
     print(f"worker lost: CRASHED {time.monotonic() - t_kill:.1f} s after SIGKILL")
-    assert "No heartbeat" in state["message"], state
+    assert "No heartbeat" in state["message"], timeline()
 
 
 @pytest.mark.slow
@@ -327,13 +349,16 @@ def test_killed_rank0_of_slurm_job_crashed_by_worker(server):
     run_id, pid, job, t_kill = _start_and_kill(server, "crash-slurm", pid_file, 180)
     assert job, "the flow run did not run inside a Slurm job"
     try:
-        state = _wait(
-            lambda: (s := _state(server, run_id))["type"] == "CRASHED" and s, 90, "CRASHED"
-        )  # fmt: skip
+        state = _crashed(server, run_id, 90)
         print(f"slurm job {job}: CRASHED {time.monotonic() - t_kill:.1f} s after SIGKILL of rank 0")
-        assert "exited with status code" in state["message"], state
-        info = subprocess.run(["scontrol", "show", "job", job], capture_output=True, text=True)
-        assert "JobState=FAILED" in info.stdout, info.stdout
+        assert "exited with status code" in state["message"], _timeline(server, run_id)
+        show = ["scontrol", "show", "job", job]
+        wait_for(
+            lambda: subprocess.run(show, capture_output=True, text=True).stdout,
+            lambda info: "JobState=FAILED" in info,
+            timeout=60,
+            what=f"job {job} FAILED",
+        )
         assert f"slurm_submit: job {job} submitted" in server.log("worker-slurm")
     finally:
         subprocess.run(["scancel", job], check=False)

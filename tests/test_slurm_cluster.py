@@ -13,10 +13,11 @@ import re
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
+
+from tests.support.waiting import wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -194,9 +195,8 @@ def test_identify_deployment_on_slurm_equals_direct_run(fe_reference, tmp_path):
                     "--watch-timeout", "400", timeout=420)  # fmt: skip
         assert "Completed" in r.stdout, r.stdout + srv.log("worker")
         # the run is COMPLETED before the job ends (ranks shut down): wait for sbatch --wait
-        deadline = time.monotonic() + 60
-        while "ended with exit code" not in srv.log("worker") and time.monotonic() < deadline:
-            time.sleep(0.5)
+        wait_for(lambda: srv.log("worker"), lambda log: "ended with exit code" in log,
+                 timeout=60, what="sbatch --wait to report the job's end")  # fmt: skip
     finally:
         srv.close()
     worker_log = srv.log("worker")

@@ -22,9 +22,17 @@ COMMANDS = (
 USER_ERRORS = (UserError,)
 
 
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (``catenary static: error: ...``, exit
+    status 2), like the errors in user input found later; ``--help`` shows the usage."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The parser of every command, or of the command ``only`` alone (the one being run)."""
-    p = argparse.ArgumentParser(prog="catenary", description=__doc__.splitlines()[0])
+    p = Parser(prog="catenary", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"catenary {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     for name in COMMANDS if only is None else (only,):

@@ -50,6 +50,89 @@ def test_bad_input_is_one_line_without_traceback(args, words, tmp_path):
         assert w in lines[0]
 
 
+def _refused(capsys, *args: str) -> str:
+    """Run ``catenary args`` in this process; assert exit status 2 and one line on stderr, no
+    traceback; return the line."""
+    try:
+        rc = main(list(args))
+    except SystemExit as e:  # argparse's errors
+        rc = e.code
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert rc == 2 and len(lines) == 1 and "Traceback" not in err, (rc, err)
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["static", "ca220-small", "--element-size", "0"], ["--element-size", "(0, 10] m", "'0'"]),
+        (["static", "ca220-small", "--element-size", "-1"], ["--element-size", "(0, 10] m"]),
+        (["static", "ca220-small", "--element-size", "inf"], ["--element-size", "(0, 10] m"]),
+        (["static", "ca220-small", "--element-size", "x"], ["--element-size", "a number"]),
+        # 37.5 million DOFs: refused with the estimate before anything is allocated
+        (["static", "ca220-small", "--element-size", "1e-4"],
+         ["--element-size 0.0001 m", "37500015 DOFs", "94.1 GB", "this machine's"]),
+        (["simulate", "ca220-small", "--n-modes", "0"], ["--n-modes", "an integer >= 1"]),
+        (["simulate", "ca220-small", "--n-modes", "2.5"], ["--n-modes", "an integer >= 1"]),
+        (["simulate", "ca220-small", "--n-modes", "100000"], ["--n-modes", "<= the model's 7740"]),
+        (["simulate", "ca220-small", "--f-max", "-5"], ["--f-max", "> 0 Hz"]),
+        (["simulate", "ca220-small", "--speed", "0"], ["--speed", "(0, 500] km/h"]),
+        (["synth", "ca220-small", "--seed", "-1"], ["--seed", ">= 0"]),
+        (["synth", "ca220-small", "--noise-std", "-2"], ["--noise-std", ">= 0 N"]),
+        (["synth", "ca220-small", "--survey", "every:-3"], ["--survey", "every:DX", "> 0 m"]),
+        (["synth", "ca220-small", "--survey", "sometimes"], ["--survey", "allowed"]),
+        (["synth", "ca220-small", "--dropper-spans", "3:30"], ["--dropper-spans", "1..5"]),
+        (["synth", "ca220-small", "--bracket-masts", "0:2"], ["--bracket-masts", "1..6"]),
+        (["identify", "ca220-small", "--algorithm", "A4", "--n-calls", "0"], ["--n-calls", ">= 1"]),
+        (["line", "m.toml", "--max-concurrent", "0"], ["--max-concurrent", ">= 1"]),
+        (["demo", "--force-std", "0"], ["--force-std", "> 0 N"]),
+    ],
+)  # fmt: skip
+def test_bad_value_refused_up_front_naming_option_and_range(args, words, capsys, tmp_path):
+    """Refused before any work: no output written, no basis computed into the cache."""
+    out, cache = tmp_path / "out.nc", tmp_path / "cache"
+    extra = [] if args[0] in ("line", "demo") else ["--out", str(out)]
+    if args[0] in ("simulate", "synth", "identify"):
+        extra += ["--cache-dir", str(cache)]
+    line = _refused(capsys, *args, *extra)
+    for w in words:
+        assert w in line, line
+    assert not out.exists() and not cache.exists()
+
+
+def test_case_file_element_size_refused_with_its_memory_estimate(capsys, tmp_path):
+    from pathlib import Path
+
+    import fem.cases
+
+    text = (Path(fem.cases.__file__).parent / "ca220-small.toml").read_text()
+    assert "element_size = 0.5" in text
+    case = tmp_path / "fine.toml"
+    case.write_text(text.replace("element_size = 0.5", "element_size = 1e-4"))
+    line = _refused(capsys, "static", str(case), "--out", str(tmp_path / "s.nc"))
+    assert "simulation.element_size 0.0001 m" in line and "GB" in line, line
+    case.write_text(text.replace("element_size = 0.5", "element_size = 0"))
+    line = _refused(capsys, "static", str(case), "--out", str(tmp_path / "s.nc"))
+    assert "element_size" in line and "(0, 10]" in line, line
+
+
+def test_model_size_estimate_matches_the_mesh():
+    """The estimate counts the DOFs the mesher makes (to the steady-arm hinges) and the
+    memory measured for `catenary static` (306 MB at 7746 DOFs, 740 MB at 187 686)."""
+    from catenary.commands.arguments import model_size_estimate
+    from fem.case import load_case
+    from fem.model import discretize
+
+    case = load_case("ca220-small")
+    for h in (None, 0.25):
+        n_est, need = model_size_estimate(case, h)
+        n = discretize(case, h).n_dof
+        assert n - 10 <= n_est <= n, (h, n_est, n)
+    assert model_size_estimate(case, None)[1] == pytest.approx(306e6, rel=0.1)
+    assert model_size_estimate(case, 0.02)[1] == pytest.approx(740e6, rel=0.1)
+
+
 def test_geometry_out_of_bounds_names_file_parameter_and_bounds(tmp_path):
     geo = tmp_path / "geo.toml"
     geo.write_text('[parameters]\n"L_d.s03.p1.w1" = 0.2\n')

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import argparse
 
+from catenary.commands.arguments import check_model_size, ranged
 from problem.spec import ForwardSpec, default_cache_dir
 
-__all__ = ["add_case", "add_modes", "forward_spec", "world"]
+__all__ = ["add_case", "add_modes", "check_case", "forward_spec", "world"]
+
+ELEMENT_SIZE_RANGE = "(0, 10]"  # m, as the case key simulation.element_size
 
 
 def world():
@@ -20,21 +23,36 @@ def add_case(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "case", help="built-in case name (ca220, ca220-small, ca220-per-wire) or a TOML case file"
     )
-    p.add_argument("--element-size", type=float, default=None, help="m (default: case)")
+    p.add_argument("--element-size", type=ranged(ELEMENT_SIZE_RANGE, "m"), default=None,
+                   help="m (default: case)")  # fmt: skip
 
 
 def add_modes(p: argparse.ArgumentParser, modes_file: bool = True) -> None:
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--n-modes", type=int, default=None, help="number of modes")
-    g.add_argument("--f-max", type=float, default=None, help="Hz, keep modes below (default 60)")
+    g.add_argument("--n-modes", type=ranged(">= 1", integer=True), default=None,
+                   help="number of modes")  # fmt: skip
+    g.add_argument("--f-max", type=ranged("> 0", "Hz"), default=None,
+                   help="Hz, keep modes below (default 60)")  # fmt: skip
     p.add_argument("--cache-dir", default=None, help="modal basis cache folder")
     p.add_argument("--no-cache", action="store_true", help="do not use the basis cache")
     if modes_file:
         p.add_argument("--modes", default=None, help="modal basis file from `catenary modes`")
 
 
+def check_case(args: argparse.Namespace):
+    """The case of ``args.case`` (its keys checked when read), refused if its model (and the
+    ``--n-modes`` basis) would not fit this machine's memory."""
+    from fem.case import load_case
+
+    case = load_case(args.case)
+    check_model_size(case, args.element_size, getattr(args, "n_modes", None))
+    return case
+
+
 def forward_spec(args: argparse.Namespace, restart: bool = True) -> ForwardSpec:
-    """The :class:`ForwardSpec` of a command's options (and the PETSc options it was given)."""
+    """The :class:`ForwardSpec` of a command's options (and the PETSc options it was given),
+    the case checked first (:func:`check_case`)."""
+    check_case(args)
     if getattr(args, "no_cache", False):
         cache = None
     else:

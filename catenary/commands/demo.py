@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from catenary.commands.arguments import ranged
 from catenary.commands.common import world
 from catenary.commands.identify import run_identify
 from catenary.commands.plot import plot_file
@@ -27,11 +28,20 @@ DEMO_CONFIG = {"gn": {"max_iterations": 8, "cutoffs": []}}
 def add_parser(sub) -> None:
     s = sub.add_parser("demo", help="synthesise + identify span 3 of ca220-small (GN), plots")
     s.add_argument("--out", default="out/demo", help="output folder")
-    s.add_argument("--seed", type=int, default=3, help="seed of the reference's droppers")
-    s.add_argument("--force-std", type=float, default=2.0, help="N, raw force noise std")
+    s.add_argument(
+        "--seed",
+        type=ranged(">= 0", integer=True),
+        default=3,
+        help="seed of the reference's droppers",
+    )
+    s.add_argument(
+        "--force-std", type=ranged("> 0", "N"), default=2.0, help="N, raw force noise std"
+    )
     s.add_argument("--survey", default="droppers", help="survey plan (droppers, masts, ...)")
-    s.add_argument("--survey-std", type=float, default=1e-3, help="m, survey noise std")
-    s.add_argument("--f-max", type=float, default=30.0, help="Hz, modes below")
+    s.add_argument(
+        "--survey-std", type=ranged("> 0", "m"), default=1e-3, help="m, survey noise std"
+    )
+    s.add_argument("--f-max", type=ranged("> 0", "Hz"), default=30.0, help="Hz, modes below")
     s.add_argument("--cache-dir", default=None, help="modal basis cache folder")
     s.set_defaults(func=run)
 

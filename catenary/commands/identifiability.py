@@ -3,6 +3,7 @@ which survey points are worth most, linearised at a geometry (nothing is identif
 
 from __future__ import annotations
 
+from catenary.commands.arguments import ranged
 from catenary.commands.common import add_case, add_modes, forward_spec, world
 from common.errors import UserError
 from problem.runs import parse_range
@@ -37,16 +38,18 @@ def add_parser(sub) -> None:
     s.add_argument("--spans", default=None, help="FIRST:LAST spans (case default)")
     s.add_argument("--parameters", default="all", choices=("all", "droppers"),
                    help="droppers and masts of the spans, or droppers only")  # fmt: skip
-    s.add_argument("--force-std", type=float, default=None,
+    s.add_argument("--force-std", type=ranged("> 0", "N"), default=None,
                    help="N, raw force noise (default: the record's, else 2)")  # fmt: skip
-    s.add_argument("--survey-std", type=float, default=2e-3, help="m, survey std")
-    s.add_argument("--contact-height-std", type=float, default=1e-3, help="m")
+    s.add_argument("--survey-std", type=ranged("> 0", "m"), default=2e-3, help="m, survey std")
+    s.add_argument("--contact-height-std", type=ranged("> 0", "m"), default=1e-3, help="m")
     s.add_argument("--nuisances", default="offset,shift,stretch",
                    help="record nuisances marginalised: comma list of offset, shift, "
                    "stretch, or none")  # fmt: skip
     s.add_argument("--worth-candidates", default=None,
                    help="survey plan of the candidate points, e.g. every:2")  # fmt: skip
-    s.add_argument("--worth-picks", type=int, default=20, help="candidates to rank")
+    s.add_argument(
+        "--worth-picks", type=ranged(">= 1", integer=True), default=20, help="candidates to rank"
+    )
     s.add_argument("--worth-base", default=None,
                    help="observation set the candidates add to (default: the first)")  # fmt: skip
     s.add_argument("--mpi", action="store_true", help="Jacobian columns on the MPI ranks")

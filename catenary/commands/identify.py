@@ -6,6 +6,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from catenary.commands.arguments import SPEED_RANGE, ranged
 from catenary.commands.common import add_case, add_modes, forward_spec, world
 from common.errors import UserError
 from flows.progress import Progress, progress_path, schedule_sizes
@@ -26,24 +27,43 @@ def add_parser(sub) -> None:
     )  # fmt: skip
     s.add_argument("--algorithm", required=True, help=", ".join((*ALGORITHMS, "GN")))
     s.add_argument("--survey", default=None, help="GN: survey file (CSV/netCDF: x,wire,...)")
-    s.add_argument("--survey-std", type=float, default=None, help="GN: m, survey std default")
-    s.add_argument("--force-std", type=float, default=None, help="GN: N, raw force noise std")
+    s.add_argument(
+        "--survey-std", type=ranged("> 0", "m"), default=None, help="GN: m, survey std default"
+    )
+    s.add_argument(
+        "--force-std", type=ranged("> 0", "N"), default=None, help="GN: N, raw force noise std"
+    )
     s.add_argument("--window", default=None, help="GN: spans per window, or 'all'")
     s.add_argument("--out", required=True, help="output netCDF file")
     s.add_argument(
-        "--max-evaluations", type=int, default=None,
+        "--max-evaluations", type=ranged(">= 1", integer=True), default=None,
         help="stop after N evaluations (replayed ones included); rerun with more to continue",
     )  # fmt: skip
-    s.add_argument("--batch-size", type=int, default=None, help="candidates per BO batch")
-    s.add_argument("--n-calls", type=int, default=None, help="simulations per subproblem")
-    s.add_argument("--seed", type=int, default=None, help="BO seed")
+    s.add_argument(
+        "--batch-size",
+        type=ranged(">= 1", integer=True),
+        default=None,
+        help="candidates per BO batch",
+    )
+    s.add_argument(
+        "--n-calls",
+        type=ranged(">= 1", integer=True),
+        default=None,
+        help="simulations per subproblem",
+    )
+    s.add_argument("--seed", type=ranged(">= 0", integer=True), default=None, help="BO seed")
     s.add_argument("--config", default=None, help="TOML with [bo] and [schedule] settings")
     s.add_argument("--spans", default=None, help="FIRST:LAST spans to identify (case default)")
     s.add_argument(
         "--parameters", default=None, choices=("droppers", "all"),
         help="GN: droppers (default) or all (droppers and H_mw, H_sa, Y_sa of the spans' masts)",
     )  # fmt: skip
-    s.add_argument("--speed", type=float, default=None, help="km/h of a record without one")
+    s.add_argument(
+        "--speed",
+        type=ranged(SPEED_RANGE, "km/h"),
+        default=None,
+        help="km/h of a record without one",
+    )
     s.add_argument("--no-restart", action="store_true", help="always simulate from the start")
     s.add_argument("--mpi", action="store_true", help="evaluate BO batches on the MPI ranks")
     s.add_argument("--flow", action="store_true", help="run as a Prefect flow (ephemeral)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from catenary.commands.arguments import ranged
 from flows.line_run import direct_runner, run_line
 
 
@@ -9,10 +10,16 @@ def add_parser(sub) -> None:
     s = sub.add_parser("line", help="identify the sections of a line manifest -> line.nc")
     s.add_argument("manifest", help="line manifest (TOML: [line] and [[section]] tables)")
     s.add_argument("--out", required=True, help="line dataset (netCDF)")
-    s.add_argument("--max-concurrent", type=int, default=1, help="sections at once")
+    s.add_argument(
+        "--max-concurrent", type=ranged(">= 1", integer=True), default=1, help="sections at once"
+    )
     g = s.add_mutually_exclusive_group()
-    g.add_argument("--n-modes", type=int, default=None, help="modes of every section")
-    g.add_argument("--f-max", type=float, default=None, help="Hz, modes below (default 60)")
+    g.add_argument(
+        "--n-modes", type=ranged(">= 1", integer=True), default=None, help="modes of every section"
+    )
+    g.add_argument(
+        "--f-max", type=ranged("> 0", "Hz"), default=None, help="Hz, modes below (default 60)"
+    )
     s.add_argument("--cache-dir", default=None, help="modal basis cache folder")
     s.set_defaults(func=run)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from catenary.commands.arguments import SPEED_RANGE, ranged
 from catenary.commands.common import add_case, add_modes, forward_spec, world
 from inverse.io import write_dataset_atomic
 from problem.runs import simulate_geometry
@@ -12,7 +13,9 @@ def add_parser(sub) -> None:
     s = sub.add_parser("simulate", help="pantograph-catenary dynamic interaction")
     add_case(s)
     s.add_argument("--geometry", help="geometry deviations (.nc or .toml, m)")
-    s.add_argument("--speed", type=float, default=None, help="km/h (default: case)")
+    s.add_argument(
+        "--speed", type=ranged(SPEED_RANGE, "km/h"), default=None, help="km/h (default: case)"
+    )
     add_modes(s)
     s.add_argument("--out", required=True, help="output netCDF file")
     s.set_defaults(func=run)

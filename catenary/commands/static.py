@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from catenary.commands.common import add_case, world
+from catenary.commands.common import add_case, check_case, world
 from common.version import software_version
-from fem.case import load_case
 from fem.model import discretize
 from fem.static import form_find, solve_static
 from fem.static_output import static_dataset
@@ -22,9 +21,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    case = check_case(args)
     comm = world()
     init_petsc(args.petsc_options, comm)
-    case = load_case(args.case)
     model = discretize(case, args.element_size)
     design = form_find(model, comm)
     dev = None

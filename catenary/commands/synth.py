@@ -2,19 +2,28 @@
 
 from __future__ import annotations
 
-from catenary.commands.common import add_case, add_modes, forward_spec, world
+from catenary.commands.arguments import SPEED_RANGE, ranged
+from catenary.commands.common import add_case, add_modes, check_case, forward_spec, world
 from catenary.commands.simulate import print_run_summary
+from common.errors import UserError
 from inverse.io import write_dataset_atomic
 from problem.parameters import DROPPER_DRAWS
-from problem.runs import add_contact_height, synthesise, synthetic_survey
+from problem.runs import add_contact_height, parse_range, synthesise, synthetic_survey
 from problem.setup import build_setup
 
 
 def add_parser(sub) -> None:
     s = sub.add_parser("synth", help="synthetic as-built reference (Table 3 + seeded droppers)")
     add_case(s)
-    s.add_argument("--seed", type=int, default=1, help="seed of the dropper deviations (>= 0)")
-    s.add_argument("--noise-std", type=float, default=0.0, help="N, Gaussian measurement noise")
+    s.add_argument(
+        "--seed",
+        type=ranged(">= 0", integer=True),
+        default=1,
+        help="seed of the dropper deviations (>= 0)",
+    )
+    s.add_argument(
+        "--noise-std", type=ranged(">= 0", "N"), default=0.0, help="N, Gaussian measurement noise"
+    )
     s.add_argument(
         "--dropper-spans", default="identified",
         help="spans whose droppers get random deviations: identified, all or FIRST:LAST",
@@ -31,7 +40,9 @@ def add_parser(sub) -> None:
         "--survey", default="none",
         help="also survey the as-built truth: droppers, masts, masts+midspan, every:DX, none",
     )  # fmt: skip
-    s.add_argument("--survey-std", type=float, default=2e-3, help="m, survey noise std")
+    s.add_argument(
+        "--survey-std", type=ranged("> 0", "m"), default=2e-3, help="m, survey noise std"
+    )
     s.add_argument("--survey-out", default=None, help="survey CSV (default: <out>.survey.csv)")
     s.add_argument("--survey-exact", action="store_true",
                    help="write the exact values (the std only as weights), no noise")  # fmt: skip
@@ -39,14 +50,42 @@ def add_parser(sub) -> None:
         "--contact-height", action="store_true",
         help="add the contact-wire height under the pantograph to the record",
     )  # fmt: skip
-    s.add_argument("--speed", type=float, default=None, help="km/h of the run (case default)")
-    s.add_argument("--contact-height-std", type=float, default=1e-3, help="m, its noise std")
+    s.add_argument(
+        "--speed",
+        type=ranged(SPEED_RANGE, "km/h"),
+        default=None,
+        help="km/h of the run (case default)",
+    )
+    s.add_argument(
+        "--contact-height-std", type=ranged("> 0", "m"), default=1e-3, help="m, its noise std"
+    )
     add_modes(s)
     s.add_argument("--out", required=True, help="output netCDF file")
     s.set_defaults(func=run)
 
 
+def check_options(args, case) -> None:
+    """The survey plan and the span/mast ranges, refused before anything is computed."""
+    from inverse.survey import survey_plan
+
+    survey_plan(args.survey, case.mast_x, [])
+    ranges = (
+        (args.dropper_spans, "--dropper-spans", ("identified", "all"), "span", len(case.spans)),
+        (args.bracket_masts, "--bracket-masts", ("all", "none"), "mast", case.n_masts),
+    )
+    for text, option, words, what, n in ranges:
+        if text in words:
+            continue
+        first, last = parse_range(text, option)
+        if not 1 <= first <= last <= n:
+            raise UserError(
+                f"{option}: {what}s of {case.name} are 1..{n}, got {text!r} "
+                f"(or one of {', '.join(words)})"
+            )
+
+
 def run(args) -> int:
+    check_options(args, check_case(args))
     comm = world()
     setup = build_setup(forward_spec(args), comm)
     ds = synthesise(

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -18,11 +20,15 @@ def rms_bowl(v):
 
 
 class Counter:
-    def __init__(self):
+    """Evaluator of the bowl that records its batch sizes; each batch takes ``delay`` s."""
+
+    def __init__(self, delay: float = 0.0):
         self.sizes = []
+        self.delay = delay
 
     def __call__(self, vals):
         self.sizes.append(len(vals))
+        time.sleep(self.delay)
         return [rms_bowl(v) for v in vals]
 
 
@@ -40,15 +46,19 @@ CFG = BOConfig(
 
 
 def test_finds_minimum_and_counts():
-    ev = Counter()
+    ev = Counter(delay=0.02)
+    t0 = time.perf_counter()
     r = optimise_subproblem(("a", "b"), B, np.zeros(2), rms_bowl(np.zeros(2)), ev, CFG, seed=1)
+    wall = time.perf_counter() - t0
     assert ev.sizes == [4, 4, 4, 4, 4, 2]  # batches of batch_size, last one smaller
     assert r.n_simulations == 22 == len(r.errors)
     assert r.improved
     assert r.best_error == pytest.approx(rms_bowl(r.best_values))
     assert r.best_error < 0.1 * rms_bowl(np.zeros(2))
     assert np.max(np.abs(r.best_values - OPT)) < 0.002  # 8 % of the half range
-    assert r.time_ask_tell > 0 and r.time_simulation >= 0
+    # the evaluator's 6 batches of 0.02 s are simulation time; both parts within the call's
+    assert r.time_simulation >= 6 * 0.02 and r.time_ask_tell > 0
+    assert r.time_ask_tell + r.time_simulation <= wall
     # same seed -> same candidates
     r2 = optimise_subproblem(("a", "b"), B, np.zeros(2), rms_bowl(np.zeros(2)), Counter(), CFG, 1)
     np.testing.assert_array_equal(r.values, r2.values)

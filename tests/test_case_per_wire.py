@@ -114,4 +114,6 @@ def test_reduced_copy_simulates(reduced):
     assert np.all(np.isfinite(f))
     # in steady state the mean contact force is the static uplift (142 N)
     assert float(ds.mean_contact_force) == pytest.approx(142.0, abs=5.0)
-    assert 1.0 < float(ds.std_contact_force) < 100.0
+    # measured 80.05 N (the pair reading of ca220-small on the same 2 m mesh and 150 modes:
+    # 47.9 N); 1 % covers rounding across BLAS and eigensolver builds
+    assert float(ds.std_contact_force) == pytest.approx(80.05, rel=0.01)

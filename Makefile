@@ -1,4 +1,5 @@
-# Two entry points: `make demo` and `make test`. Both set up everything from this repository.
+# Entry points: `make demo`, `make test` (every test: serial, Slurm, MPI) and `make check` (the
+# inner loop: lint and the fast tier). All set up everything from this repository.
 SHELL := /bin/bash
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -14,7 +15,7 @@ export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba-cache
 OUT ?= out/demo
 MPIRUN := mpirun -n 2
 
-.PHONY: setup demo test test-serial test-mpi lint slurm-up bench bench-full clean
+.PHONY: setup demo test check test-serial test-fast test-mpi lint slurm-up bench bench-full clean
 
 setup: $(VENV)/.installed
 
@@ -31,6 +32,9 @@ demo: setup
 
 test: setup lint slurm-up test-serial test-mpi
 
+# lint and the tests not marked slow, mpi or cluster (pyproject.toml markers)
+check: setup lint test-fast
+
 # a single-node Slurm cluster for the Slurm tests (they skip when none is running)
 slurm-up:
 	bash deploy/slurm/start-cluster.sh || echo "slurm: could not start a cluster; its tests skip"
@@ -41,6 +45,9 @@ lint: setup
 
 test-serial: setup
 	$(BIN)/pytest -q --durations=10 --timeout=1800
+
+test-fast: setup
+	$(BIN)/pytest -q --durations=10 --timeout=300 -m "not slow and not mpi and not cluster"
 
 test-mpi: setup
 	$(MPIRUN) $(BIN)/python -m pytest -q -m mpi -p no:cacheprovider --timeout=1800

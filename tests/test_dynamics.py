@@ -18,14 +18,14 @@ from fem.dynamics import DynamicState, simulate
 from fem.errors import UserError
 from fem.reference_integrator import simulate_reference
 from fem.static import solve_static, zero_deviations
-from tests.kernel_fixture import dense_small
+from tests.support.dense_small import dense_small
 
 X_END = 112.0  # m: from mast 2 (40 m) into span 3, past mast 3 (95 m, start of the sector)
 
 
 @pytest.fixture(scope="module")
 def small():
-    """ca220-small on a 2 m mesh with its complete modal basis (see tests/kernel_fixture.py)."""
+    """ca220-small on a 2 m mesh with its complete modal basis (tests/support/dense_small.py)."""
     return dense_small()
 
 
@@ -170,6 +170,7 @@ def test_no_slack_differs_and_coarse_step_warns(small):
     assert any("coarse" in str(r.message) for r in rec)
 
 
+@pytest.mark.slow
 def test_static_correction_converges_to_reference(small, reference):
     """Modal truncation vs the direct FE run, filtered force, rms over x > 95 m (N).
 

@@ -24,6 +24,9 @@ seed 3: the head touches only one wire over half the sector) the total force's D
 from __future__ import annotations
 
 import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow
 
 F_MAX_HZ = 30.0  # few modes (fast); the contrast is that of the 60 Hz default (docstring)
 STEP_M = 1e-4  # central-difference step along the unit direction: linear regime

@@ -13,6 +13,8 @@ import xarray as xr
 
 from catenary.cli import main
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):

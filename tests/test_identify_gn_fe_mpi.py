@@ -17,7 +17,7 @@ from catenary.cli import build_parser, main
 from catenary.commands.identify import identification_spec, identify_config, run_identify
 from tests.conftest import FE_F_MAX_HZ
 
-pytestmark = pytest.mark.mpi
+pytestmark = [pytest.mark.mpi, pytest.mark.slow]
 
 
 def test_gn_on_two_ranks_equals_serial(tmp_path_factory):

@@ -341,6 +341,7 @@ def test_killed_worker_and_flow_run_crashed_by_heartbeat_automation(server):
 
 
 @pytest.mark.slow
+@pytest.mark.cluster
 @pytest.mark.skipif(not _slurm_up(), reason="no running Slurm cluster")
 def test_killed_rank0_of_slurm_job_crashed_by_worker(server):
     worker = server.start("worker-slurm", str(BIN / "prefect"), "worker", "start",

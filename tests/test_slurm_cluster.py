@@ -35,10 +35,15 @@ def _slurm_up() -> bool:
 
 
 REQUIRED = os.environ.get("CATENARY_TEST_SLURM") == "1"
-needs_slurm = pytest.mark.skipif(
+_skip_without_slurm = pytest.mark.skipif(
     not REQUIRED and not _slurm_up(),
     reason="no running Slurm cluster (deploy/slurm/start-cluster.sh; CATENARY_TEST_SLURM=1)",
 )
+
+
+def needs_slurm(test):
+    """Skipped without a running cluster; marked ``cluster`` (left out of ``make check``)."""
+    return pytest.mark.cluster(_skip_without_slurm(test))
 
 
 def _dry_run(*args: str) -> str:

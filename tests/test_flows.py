@@ -298,7 +298,7 @@ def test_run_mpi_two_ranks_matches_serial(fe_reference, tmp_path):
 
 @pytest.fixture(scope="module")
 def gn_reference(tmp_path_factory):
-    from tests.gn_fe_fixture import make_gn_reference
+    from tests.support.gn_fe import make_gn_reference
 
     return make_gn_reference(tmp_path_factory.mktemp("gn-reference"))
 
@@ -318,7 +318,7 @@ def test_gn_flow_runs_one_task_per_window_and_equals_the_direct_run(
     from inverse.evaluator import SerialEvaluator
     from inverse.mpi_evaluator import ForwardFactory
     from problem.gn import build_gn, run_gn
-    from tests.gn_fe_fixture import GN_FE_CONFIG, GN_FE_STEPS, gn_spec
+    from tests.support.gn_fe import GN_FE_CONFIG, GN_FE_STEPS, gn_spec
 
     cache, ref, survey = gn_reference
     spec = gn_spec(cache, ref, survey)
@@ -405,7 +405,7 @@ def test_gn_flow_on_two_ranks_matches_serial(gn_reference, tmp_path):
 
     from inverse.evaluator import SerialEvaluator
     from problem.gn import build_gn, run_gn
-    from tests.gn_fe_fixture import GN_FE_CONFIG, gn_spec
+    from tests.support.gn_fe import GN_FE_CONFIG, gn_spec
 
     cache, ref, survey = gn_reference
     spec = gn_spec(cache, ref, survey)

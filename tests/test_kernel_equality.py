@@ -31,7 +31,7 @@ import xarray as xr
 
 from fem.dynamics import DynamicState, simulate
 from fem.errors import UserError
-from tests.kernel_fixture import RUNS, X_END, dense_small, run_outputs
+from tests.support.dense_small import RUNS, X_END, dense_small, run_outputs
 
 DATA = Path(__file__).resolve().parent / "data"
 

@@ -19,7 +19,7 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))
 
-from tests.kernel_fixture import RUNS, X_END, dense_small, run_outputs  # noqa: E402
+from tests.support.dense_small import RUNS, X_END, dense_small, run_outputs  # noqa: E402
 
 
 def main() -> None:

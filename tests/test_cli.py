@@ -85,6 +85,14 @@ def _refused(capsys, *args: str) -> str:
         (["synth", "ca220-small", "--dropper-spans", "3:30"], ["--dropper-spans", "1..5"]),
         (["synth", "ca220-small", "--bracket-masts", "0:2"], ["--bracket-masts", "1..6"]),
         (["identify", "ca220-small", "--algorithm", "A4", "--n-calls", "0"], ["--n-calls", ">= 1"]),
+        (["identify", "ca220-small", "--algorithm", "A9", "--reference", "r.nc"],
+         ["--algorithm", "'A9'", "A1, A2, A3, A4, A5, GN"]),
+        (["identify", "ca220-small", "--algorithm", "A4", "--reference", "missing.nc"],
+         ["--reference", "missing.nc", "not found"]),
+        (["identify", "ca220-small", "--algorithm", "GN", "--survey", "s.csv", "--spans", "3:30"],
+         ["--spans", "1..5", "'3:30'"]),
+        (["identifiability", "ca220-small", "--spans", "0:2"], ["--spans", "1..5"]),
+        (["identifiability", "ca220-small", "--geometry", "g.toml"], ["--geometry", "not found"]),
         (["line", "m.toml", "--max-concurrent", "0"], ["--max-concurrent", ">= 1"]),
         (["demo", "--force-std", "0"], ["--force-std", "> 0 N"]),
     ],
@@ -93,7 +101,7 @@ def test_bad_value_refused_up_front_naming_option_and_range(args, words, capsys,
     """Refused before any work: no output written, no basis computed into the cache."""
     out, cache = tmp_path / "out.nc", tmp_path / "cache"
     extra = [] if args[0] in ("line", "demo") else ["--out", str(out)]
-    if args[0] in ("simulate", "synth", "identify"):
+    if args[0] in ("simulate", "synth", "identify", "identifiability"):
         extra += ["--cache-dir", str(cache)]
     line = _refused(capsys, *args, *extra)
     for w in words:

@@ -7,7 +7,8 @@ import argparse
 from catenary.commands.arguments import check_model_size, ranged
 from problem.spec import ForwardSpec, default_cache_dir
 
-__all__ = ["add_case", "add_modes", "check_case", "forward_spec", "world"]
+__all__ = ["add_case", "add_modes", "check_case", "check_files", "check_spans", "forward_spec",
+           "world"]  # fmt: skip
 
 ELEMENT_SIZE_RANGE = "(0, 10]"  # m, as the case key simulation.element_size
 
@@ -47,6 +48,28 @@ def check_case(args: argparse.Namespace):
     case = load_case(args.case)
     check_model_size(case, args.element_size, getattr(args, "n_modes", None))
     return case
+
+
+def check_spans(text: str | None, case, option: str = "--spans") -> None:
+    """``FIRST:LAST`` spans of ``case`` (1..number of spans), or None (the case default)."""
+    from common.errors import UserError
+    from problem.runs import parse_range
+
+    span_range = parse_range(text, option)
+    n = len(case.spans)
+    if span_range is not None and not 1 <= span_range[0] <= span_range[1] <= n:
+        raise UserError(f"{option}: spans of {case.name} are 1..{n}, got {text!r}")
+
+
+def check_files(option: str, *paths: str | None) -> None:
+    """Each given input file exists."""
+    from pathlib import Path
+
+    from common.errors import UserError
+
+    for p in paths:
+        if p is not None and not Path(p).is_file():
+            raise UserError(f"{option}: {p}: file not found")
 
 
 def forward_spec(args: argparse.Namespace, restart: bool = True) -> ForwardSpec:

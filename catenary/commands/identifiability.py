@@ -4,7 +4,15 @@ which survey points are worth most, linearised at a geometry (nothing is identif
 from __future__ import annotations
 
 from catenary.commands.arguments import ranged
-from catenary.commands.common import add_case, add_modes, forward_spec, world
+from catenary.commands.common import (
+    add_case,
+    add_modes,
+    check_case,
+    check_files,
+    check_spans,
+    forward_spec,
+    world,
+)
 from common.errors import UserError
 from problem.runs import parse_range
 from problem.setup import build_setup
@@ -112,6 +120,9 @@ def run(args) -> int:
     from fem.case import load_case
     from problem.identifiability import parse_observation_set
 
+    check_spans(args.spans, check_case(args))
+    check_files("--geometry", args.geometry)
+    check_files("--reference", args.reference)
     spec = forward_spec(args)
     case_kmh = load_case(args.case).simulation.speed_kmh
     sets = args.observables or [s.format(v=f"{case_kmh:g}") for s in DEFAULT_SETS]

@@ -7,7 +7,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from catenary.commands.arguments import SPEED_RANGE, ranged
-from catenary.commands.common import add_case, add_modes, forward_spec, world
+from catenary.commands.common import (
+    add_case,
+    add_modes,
+    check_case,
+    check_files,
+    check_spans,
+    forward_spec,
+    world,
+)
 from common.errors import UserError
 from flows.progress import Progress, progress_path, schedule_sizes
 from inverse.identify import IdentifyConfig
@@ -72,19 +80,31 @@ def add_parser(sub) -> None:
 
 
 def identification_spec(args) -> IdentificationSpec:
-    """The problem of the command's options."""
+    """The problem of the command's options (checked before anything is computed)."""
+    algorithms = (*ALGORITHMS, "GN")
+    if args.algorithm.upper() not in algorithms:
+        raise UserError(f"--algorithm: {args.algorithm!r} is not one of {', '.join(algorithms)}")
+    case = check_case(args)
+    check_spans(args.spans, case)
     obs = [Observation("force", r, speed_kmh=args.speed) for r in args.reference]
     if args.survey:
         obs.append(Observation("survey", args.survey, std=args.survey_std))
     if not obs:
         raise UserError("identify: give --reference (a force record) and/or --survey")
-    return IdentificationSpec(
+    spec = IdentificationSpec(
         forward=forward_spec(args, restart=not args.no_restart),
         observations=tuple(obs),
         algorithm=args.algorithm,
         spans=parse_range(args.spans),
         parameters=args.parameters,
     )
+    check_files("--reference", *args.reference)
+    if args.survey:  # its rows checked (columns, wires, stds, x within the case) up front
+        from inverse.survey import read_survey
+
+        extent = (float(case.mast_x[0]), float(case.mast_x[-1]))
+        read_survey(args.survey, default_std=args.survey_std, x_range=extent)
+    return spec
 
 
 def identify_config(args) -> dict:

@@ -103,6 +103,7 @@ def test_reduced_copy_form_finds(reduced):
     assert shorter == pytest.approx(extra_sag, rel=0.05)  # measured 0.313 m
 
 
+@pytest.mark.slow
 def test_reduced_copy_simulates(reduced):
     from fem.dynamics import simulate
     from fem.modal_basis import compute_modal_basis

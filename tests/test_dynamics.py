@@ -38,6 +38,7 @@ def reference(small):
 WIDE = dict(window_behind=1e4, window_ahead=1e4, window_steady_arm=1e4, float32_rows=False)
 
 
+@pytest.mark.slow
 def test_full_modal_basis_equals_direct_integration(small, reference):
     ds = simulate(small.model, small.static, small.basis, x_end=X_END, **WIDE)
     assert ds.time.size == reference.time.size

@@ -9,6 +9,7 @@ of the one the basis holds, the difference left a negative stiffness and the run
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from mpi4py import MPI
 
 from fem.dynamics import simulate
@@ -18,6 +19,7 @@ from problem.setup import shared_setup
 from problem.spec import ForwardSpec
 
 
+@pytest.mark.slow
 def test_bracket_and_dropper_changes_with_nominal_basis(tmp_path_factory):
     cache = str(tmp_path_factory.mktemp("modes"))
     s = shared_setup(ForwardSpec("ca220-small", f_max=40.0, cache_dir=cache))

@@ -65,6 +65,7 @@ def _serial_identify(tmp_path, problem, config, name="direct.nc", **kw):
     return identify_problem(problem, ev, config, str(tmp_path / name), **kw)
 
 
+@pytest.mark.slow
 def test_identify_flow_on_fe_problem_matches_direct_call(harness, fe_reference, tmp_path):
     import xarray as xr
 

@@ -90,6 +90,7 @@ def _run_all(run: GNWindowRun) -> list[dict]:
     return [run.run_step(s) for s in run.steps]
 
 
+@pytest.mark.slow
 def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     prob, (par, x, pts) = _problem()
     cfg = gn_run_config(CFG)  # FE defaults: continuation, multistart, polish; and the alignment
@@ -133,6 +134,7 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     np.testing.assert_array_equal(replay.theta, res.theta)
 
 
+@pytest.mark.slow
 def test_a_failed_step_runs_again_from_its_journal(tmp_path):
     prob, (par, x, _) = _problem(survey=False)
     fresh = GNWindowRun(_gn(prob), SerialEvaluator(CausalToy(par, x)), CFG, tmp_path / "a.nc")

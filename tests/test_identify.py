@@ -55,6 +55,7 @@ def reference(layout, seed=3):
     return truth, Reference(X, ToyForward(layout, X).force(truth), SECTOR, 192 / 3.6, "toy")
 
 
+@pytest.mark.slow
 def test_a4_recovers_dropper_lengths(tmp_path):
     truth, ref = reference(DROPPERS)
     toy = ToyForward(DROPPERS, X)
@@ -106,6 +107,7 @@ def test_restart_requests_are_causal(tmp_path):
     assert n_restart == rst.n_calls - 2 - sum(1 for s in a.subproblems if s.label == "mast 2") * 7
 
 
+@pytest.mark.slow
 def test_resume_after_crash_equals_uninterrupted(tmp_path):
     truth, ref = reference(IDENT, seed=6)
     ok = identify(

@@ -7,12 +7,14 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
 import xarray as xr
 
 from catenary.cli import main
 from tests.conftest import FE_F_MAX_HZ
 
 
+@pytest.mark.slow
 def test_gn_frees_the_mast_parameters_of_the_spans(tmp_path):
     cache = tmp_path / "cache"
     ref = tmp_path / "ref.nc"

@@ -11,7 +11,7 @@ from mpi4py import MPI
 
 from fem.dynamics import simulate, simulate_batch
 from fem.static import solve_static, zero_deviations
-from tests.kernel_fixture import dense_small
+from tests.support.dense_small import dense_small
 
 X_END = 112.0  # m: from mast 2 into span 3, past mast 3 (95 m)
 RESTART = 80.0  # m: 20 m before span 3's droppers (from 99.5 m)

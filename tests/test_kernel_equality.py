@@ -32,7 +32,7 @@ import xarray as xr
 from fem.dynamic_state import DynamicState
 from fem.dynamics import simulate
 from fem.errors import UserError
-from tests.kernel_fixture import RUNS, X_END, dense_small, run_outputs
+from tests.support.dense_small import RUNS, X_END, dense_small, run_outputs
 
 DATA = Path(__file__).resolve().parent / "data"
 

@@ -7,7 +7,16 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from catenary.commands.common import add_case, add_modes, forward_spec, world
+from catenary.commands.arguments import SPEED_RANGE, ranged
+from catenary.commands.common import (
+    add_case,
+    add_modes,
+    check_case,
+    check_files,
+    check_spans,
+    forward_spec,
+    world,
+)
 from common.errors import UserError
 from inverse.bo.identify import IdentifyConfig
 from inverse.bo.schedules import ALGORITHMS, build_schedule
@@ -34,21 +43,33 @@ def add_parser(sub) -> None:
     )  # fmt: skip
     s.add_argument("--algorithm", required=True, help=", ".join((*ALGORITHMS, "GN")))
     s.add_argument("--survey", default=None, help="GN: survey file (CSV/netCDF: x,wire,...)")
-    s.add_argument("--survey-std", type=float, default=None, help="GN: m, survey std default")
     s.add_argument(
-        "--force-std", type=float, default=None,
+        "--survey-std", type=ranged("> 0", "m"), default=None, help="GN: m, survey std default"
+    )
+    s.add_argument(
+        "--force-std", type=ranged("> 0", "N"), default=None,
         help="GN: N, std of the raw noise per sample of the record (white up to its Nyquist "
         "frequency), whether the record holds the raw or a filtered force (docs/records.md)",
     )  # fmt: skip
     s.add_argument("--window", default=None, help="GN: spans per window, or 'all'")
     s.add_argument("--out", required=True, help="output netCDF file")
     s.add_argument(
-        "--max-evaluations", type=int, default=None,
+        "--max-evaluations", type=ranged(">= 1", integer=True), default=None,
         help="stop after N evaluations (replayed ones included); rerun with more to continue",
     )  # fmt: skip
-    s.add_argument("--batch-size", type=int, default=None, help="candidates per BO batch")
-    s.add_argument("--n-calls", type=int, default=None, help="simulations per subproblem")
-    s.add_argument("--seed", type=int, default=None, help="BO seed")
+    s.add_argument(
+        "--batch-size",
+        type=ranged(">= 1", integer=True),
+        default=None,
+        help="candidates per BO batch",
+    )
+    s.add_argument(
+        "--n-calls",
+        type=ranged(">= 1", integer=True),
+        default=None,
+        help="simulations per subproblem",
+    )
+    s.add_argument("--seed", type=ranged(">= 0", integer=True), default=None, help="BO seed")
     s.add_argument(
         "--config", default=None, help="TOML with [bo], [schedule] (BO) or [gn] (GN) settings"
     )
@@ -57,7 +78,12 @@ def add_parser(sub) -> None:
         "--parameters", default=None, choices=("droppers", "all"),
         help="GN: droppers (default) or all (droppers and H_mw, H_sa, Y_sa of the spans' masts)",
     )  # fmt: skip
-    s.add_argument("--speed", type=float, default=None, help="km/h of a record without one")
+    s.add_argument(
+        "--speed",
+        type=ranged(SPEED_RANGE, "km/h"),
+        default=None,
+        help="km/h of a record without one",
+    )
     s.add_argument("--no-restart", action="store_true", help="always simulate from the start")
     s.add_argument("--mpi", action="store_true", help="evaluate BO batches on the MPI ranks")
     s.add_argument("--flow", action="store_true", help="run as a Prefect flow (ephemeral)")
@@ -66,19 +92,31 @@ def add_parser(sub) -> None:
 
 
 def identification_spec(args) -> IdentificationSpec:
-    """The problem of the command's options."""
+    """The problem of the command's options (checked before anything is computed)."""
+    algorithms = (*ALGORITHMS, "GN")
+    if args.algorithm.upper() not in algorithms:
+        raise UserError(f"--algorithm: {args.algorithm!r} is not one of {', '.join(algorithms)}")
+    case = check_case(args)
+    check_spans(args.spans, case)
     obs = [Observation("force", r, speed_kmh=args.speed) for r in args.reference]
     if args.survey:
         obs.append(Observation("survey", args.survey, std=args.survey_std))
     if not obs:
         raise UserError("identify: give --reference (a force record) and/or --survey")
-    return IdentificationSpec(
+    spec = IdentificationSpec(
         forward=forward_spec(args, restart=not args.no_restart),
         observations=tuple(obs),
         algorithm=args.algorithm,
         spans=parse_range(args.spans),
         parameters=args.parameters,
     )
+    check_files("--reference", *args.reference)
+    if args.survey:  # its rows checked (columns, wires, stds, x within the case) up front
+        from inverse.survey import read_survey
+
+        extent = (float(case.mast_x[0]), float(case.mast_x[-1]))
+        read_survey(args.survey, default_std=args.survey_std, x_range=extent)
+    return spec
 
 
 def identify_config(args) -> dict:

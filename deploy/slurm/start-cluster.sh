@@ -10,6 +10,8 @@
 # slurm). Idempotent: when munged, slurmctld and slurmd run and the node answers, it does nothing.
 # Needs root (apt-get, daemons). Environment: SLURM_STATE, SLURM_WAIT (seconds, default 60).
 set -euo pipefail
+# the daemons and slurmd -C live in /usr/sbin, which a minimal PATH may lack
+export PATH="$PATH:/usr/local/sbin:/usr/sbin:/sbin"
 
 STATE=${SLURM_STATE:-/var/lib/catenary-slurm}
 WAIT=${SLURM_WAIT:-60}

@@ -1,13 +1,12 @@
-"""The report of an identification result (``identify.nc``, BO or GN): tables and the
-along-track figure an engineer reads first.
+"""The report of an identification result (``identify.nc``, BO or GN): its tables, and the
+wire heights of the along-track figure (:mod:`catenary.plot_report` draws it).
 
-:func:`read_result` reads either kind into one :class:`IdentificationResult` (one set of
-names: estimate, true value, bounds, posterior std where there is one); :func:`report_text`
-prints the per-group table (RMS error, mean posterior std, coverage of the 95 % intervals), the
-data blocks' chi2/nu with the misfit flag and the counts; :func:`plot_report` draws, along the
-track (x in m, masts marked), the contact-wire height of each wire — design, estimate with its
-2 sigma band, the truth when known — with the survey points, and under it the measured and
-fitted filtered force with the residual; and ErrorFc against simulations (the paper's Fig. 8).
+:func:`read_result` reads either kind into one :class:`IdentificationResult` (both files use
+one set of names: estimate, true_value, error, lower_bound, upper_bound, n_simulations; GN adds
+the posterior); :func:`report_text` prints the per-group table (RMS error, mean posterior std,
+coverage of the 95 % intervals), the data blocks' chi2/nu with the misfit flag and the counts;
+:func:`contact_wire_heights` solves the static heights of each wire along the track for the
+design, the estimate, the truth and :func:`posterior_samples` (the 95 % band).
 """
 
 from __future__ import annotations
@@ -93,19 +92,18 @@ def read_result(path: str | Path, truth: str | None = None) -> IdentificationRes
         )
     names = [str(n) for n in ds.parameter.values]
     gn = kind == "identify-gn"
-    own_truth = "true_value" if gn else "true_parameters"
     res = IdentificationResult(
         path=path,
         algorithm="GN" if gn else str(ds.attrs.get("algorithm", "BO")),
         case=str(ds.attrs.get("case", "")),
         names=names,
         x=np.asarray(ds["parameter_x"].values, dtype=float),
-        estimate=ds["estimate" if gn else "best_parameters"].values.astype(float),
-        lower=ds["lower_bound" if gn else "lower"].values.astype(float),
-        upper=ds["upper_bound" if gn else "upper"].values.astype(float),
-        std=ds.posterior_std.values.astype(float) if gn else None,
+        estimate=ds.estimate.values.astype(float),
+        lower=ds.lower_bound.values.astype(float),
+        upper=ds.upper_bound.values.astype(float),
+        std=ds.posterior_std.values.astype(float) if "posterior_std" in ds else None,
         truth=read_truth(truth, names) if truth else (
-            ds[own_truth].values.astype(float) if own_truth in ds else None),
+            ds.true_value.values.astype(float) if "true_value" in ds else None),
     )  # fmt: skip
     if gn:
         _read_gn(ds, res)
@@ -150,7 +148,7 @@ def _read_gn(ds, res: IdentificationResult) -> None:
 
 
 def _read_bo(ds, res: IdentificationResult) -> None:
-    res.counts = {"simulations": int(ds.attrs.get("n_evaluations", 0))}
+    res.counts = {"simulations": int(ds.n_simulations)}
     sims = np.cumsum(ds.subproblem_n_simulations.values)
     errors = ds.subproblem_global_error.values
     res.error_history = (

@@ -63,8 +63,8 @@ def pair_errors(names: list[str], err: np.ndarray) -> tuple[float, float]:
 def summary(path: Path) -> dict:
     with xr.open_dataset(path) as ds:
         names = [str(n) for n in ds["parameter"].values]
-        best = ds["best_parameters"].values
-        true = ds["true_parameters"].values if "true_parameters" in ds else None
+        best = ds["estimate"].values
+        true = ds["true_value"].values if "true_value" in ds else None
         hist = np.concatenate([[float(ds["initial_error"])], ds["subproblem_global_error"].values])
         sims = np.cumsum(np.concatenate([[1], ds["subproblem_n_simulations"].values]))
         out = {

@@ -64,13 +64,13 @@ def report(path: str, ds: xr.Dataset, truth_file: str | None = None) -> list[str
     """The figures of the result ``ds`` (read from ``path``)."""
     names = [str(v) for v in ds.parameter.values]
     truth = _truth(ds, path, names, truth_file)
-    est = ds.estimate.values if "estimate" in ds else ds.best_parameters.values  # GN / BO
+    est = ds.estimate.values
     std = ds.posterior_std.values if "posterior_std" in ds else np.full(est.shape, np.nan)
     ident = ds.identifiability.values if "identifiability" in ds else np.ones(est.shape)
     if "at_bound" in ds:
         bound = ds.at_bound.values.astype(bool)
-    elif "lower" in ds and "upper" in ds:  # BO
-        bound = (est <= ds.lower.values) | (est >= ds.upper.values)
+    elif "lower_bound" in ds:  # BO
+        bound = (est <= ds.lower_bound.values) | (est >= ds.upper_bound.values)
     else:
         bound = np.zeros(est.shape, bool)
     lines = [f"{path} ({ds.attrs.get('algorithm', '?')}):",

@@ -194,7 +194,7 @@ def test_deploy_and_run_identify_small(fe_reference, tmp_path):
             assert ds.attrs["algorithm"] == "A4" and ds.attrs["stop_reason"] == "budget"
             assert ds.sizes["evaluation"] == 9
             # the worker's process: equal to 1e-9 (BLAS reductions may round differently)
-            np.testing.assert_allclose(ds.best_parameters.values, direct.best_theta, atol=1e-9)
+            np.testing.assert_allclose(ds.estimate.values, direct.best_theta, atol=1e-9)
             assert float(ds.best_error) == pytest.approx(direct.best_error, rel=1e-9)
         # the progress line in the run's logs, relayed by the worker (possibly after the run's
         # COMPLETED state reached the server)
@@ -297,7 +297,7 @@ def test_sigkilled_identify_run_is_crashed_and_a_new_run_resumes(fe_reference, t
     with xr.open_dataset(out) as ds:
         assert int(ds.attrs["n_replayed"]) == journaled  # every journaled evaluation replayed
         assert int(ds.attrs["n_simulated_this_run"]) == budget - journaled
-        np.testing.assert_allclose(ds.best_parameters.values, direct.best_theta, atol=1e-9)
+        np.testing.assert_allclose(ds.estimate.values, direct.best_theta, atol=1e-9)
         # the same geometry; its ErrorFc computed in other processes agrees to rounding
         # (measured 3e-13 relative), not bit for bit
         assert float(ds.best_error) == pytest.approx(direct.best_error, rel=1e-9)

@@ -116,7 +116,7 @@ def test_identify_flow_matches_direct_call_on_toy(harness, tmp_path, monkeypatch
     assert summary["n_evaluations"] == 50 and summary["n_simulated"] == 50
     assert summary["stop_reason"] == "completed"
     with xr.open_dataset(out) as ds:
-        np.testing.assert_array_equal(ds.best_parameters.values, direct.best_theta)
+        np.testing.assert_array_equal(ds.estimate.values, direct.best_theta)
         assert ds.sizes["subproblem"] == 6 and ds.sizes["evaluation"] == 50
         assert ds.best_error < 0.5 * ds.initial_error
         hist = ds.subproblem_global_error.values
@@ -293,7 +293,7 @@ def test_run_mpi_two_ranks_matches_serial(fe_reference, tmp_path):
     # other processes (mpirun ranks): equal to 1e-9 m and 1e-9 relative in ErrorFc (their BLAS
     # reductions may round differently: measured 4e-13 m at most)
     with xr.open_dataset(out) as ds:
-        np.testing.assert_allclose(ds.best_parameters.values, direct.best_theta, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ds.estimate.values, direct.best_theta, rtol=0, atol=1e-9)
         assert float(ds.best_error) == pytest.approx(direct.best_error, rel=1e-9)
 
 

@@ -76,8 +76,8 @@ def test_a4_recovers_dropper_lengths(tmp_path):
         assert ds.attrs["algorithm"] == "A4"
         assert json.loads(ds.attrs["config"])["bo"]["n_calls"] == 20
         assert list(ds["parameter"].values) == list(DROPPERS.names)
-        np.testing.assert_array_equal(ds["best_parameters"].values, r.best_theta)
-        np.testing.assert_array_equal(ds["true_parameters"].values, truth)
+        np.testing.assert_array_equal(ds["estimate"].values, r.best_theta)
+        np.testing.assert_array_equal(ds["true_value"].values, truth)
         assert ds.sizes["evaluation"] == r.n_evaluations
         assert int(ds["subproblem_n_simulations"].sum()) == r.n_evaluations - 2
         assert float(ds["best_error"]) == pytest.approx(r.best_error)
@@ -272,7 +272,7 @@ def test_budget_stops_cleanly_and_a_larger_budget_continues_to_the_fresh_run(tmp
     with xr.open_dataset(out) as ds:
         assert ds.attrs["stop_reason"] == "budget" and int(ds.attrs["complete"]) == 0
         assert ds.sizes["evaluation"] == 17
-        np.testing.assert_array_equal(ds.best_parameters.values, first.best_theta)
+        np.testing.assert_array_equal(ds.estimate.values, first.best_theta)
     toy2 = ToyForward(DROPPERS, X)
     more = identify(DROPPERS, SerialEvaluator(toy2), ref, "A4", SMALL_CFG, out, max_evaluations=23)
     assert more.n_replayed == 17 and more.n_simulated == toy2.n_calls == 23 - 17

@@ -29,7 +29,7 @@ def reference(tmp_path_factory):
 def test_synthetic_reference_holds_truth_and_statistics(reference):
     _, _, ref = reference
     with xr.open_dataset(ref) as ds:
-        truth = ds.true_parameters
+        truth = ds.true_value
         droppers = [str(n).startswith("L_d.s03") for n in ds.parameter.values]
         assert np.count_nonzero(truth.values[droppers]) == 16
         assert np.all(np.abs(truth.values) <= 0.025 + 1e-12)
@@ -63,7 +63,7 @@ def test_a4_on_span_3_reduces_error(reference):
         x = ds.x.values
         sector = (x >= ds.attrs["sector_x0"]) & (x < ds.attrs["sector_x1"])  # [x0, x1)
         misfit = (ds.best_force.values - ds.reference_force.values)[sector]
-        moved = np.count_nonzero(ds.best_parameters.values)
+        moved = np.count_nonzero(ds.estimate.values)
     assert initial > 20.0
     assert best < initial / 3.5
     # the stored best error is the RMS misfit of the stored best force over the sector (eq. 1)
@@ -103,5 +103,5 @@ def test_budget_exits_0_with_a_result_and_continues_to_the_fresh_run(fe_referenc
     with xr.open_dataset(out) as a, xr.open_dataset(fresh) as b:
         assert int(a.attrs["n_replayed"]) == 9 and int(a.attrs["n_simulated_this_run"]) == 4
         assert int(b.attrs["n_replayed"]) == 0
-        np.testing.assert_array_equal(a.best_parameters.values, b.best_parameters.values)
+        np.testing.assert_array_equal(a.estimate.values, b.estimate.values)
         np.testing.assert_array_equal(a.evaluation_error.values, b.evaluation_error.values)

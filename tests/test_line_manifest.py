@@ -275,8 +275,8 @@ def test_section_result_from_identify_dataset():
     names = ["L_d.s08.p1.w1", "H_mw.m08"]
     ds = xr.Dataset(
         {
-            "best_parameters": ("parameter", [0.004, -0.01], {"units": "m"}),
-            "true_parameters": ("parameter", [0.005, -0.02], {"units": "m"}),
+            "estimate": ("parameter", [0.004, -0.01], {"units": "m"}),
+            "error": ("parameter", [-0.001, 0.01], {"units": "m"}),
             "initial_error": ((), 40.0),
             "best_error": ((), 3.5),
         },

@@ -66,8 +66,9 @@ def test_a_bo_result_with_and_without_a_truth(tmp_path, capsys):
     truth = RNG.normal(0, 0.01, n)
     x = np.linspace(60, 200, 500)
     bo = xr.Dataset(
-        {"best_parameters": ("parameter", truth + 2e-3), "lower": ("parameter", np.full(n, -0.025)),
-         "upper": ("parameter", np.full(n, 0.025)),
+        {"estimate": ("parameter", truth + 2e-3),
+         "lower_bound": ("parameter", np.full(n, -0.025)),
+         "upper_bound": ("parameter", np.full(n, 0.025)), "n_simulations": ((), 21),
          "parameter_x": ("parameter", [lay.parameters[i].x for i in idx]),
          "subproblem_n_simulations": ("subproblem", [10, 10]),
          "subproblem_global_error": ("subproblem", [20.0, 10.0]), "initial_error": ((), 40.0),

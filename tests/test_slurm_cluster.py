@@ -221,5 +221,5 @@ def test_identify_deployment_on_slurm_equals_direct_run(fe_reference, tmp_path):
     with xr.open_dataset(out) as ds, xr.open_dataset(direct_out) as dr:
         assert ds.sizes["evaluation"] == dr.sizes["evaluation"] == 9
         # other processes: equal to 1e-9 (BLAS reductions may round differently)
-        np.testing.assert_allclose(ds.best_parameters.values, dr.best_parameters.values, atol=1e-9)
+        np.testing.assert_allclose(ds.estimate.values, dr.estimate.values, atol=1e-9)
         assert float(ds.best_error) == pytest.approx(float(dr.best_error), rel=1e-9)

@@ -94,10 +94,11 @@ def identify_dataset(
             "subproblem",
             np.array([s.first_evaluation for s in subs], np.int32),
         ),
-        "best_parameters": ("parameter", res.best_theta, {"units": "m"}),
-        "initial_parameters": ("parameter", theta0, {"units": "m"}),
-        "lower": ("parameter", lay.lower, M),
-        "upper": ("parameter", lay.upper, M),
+        # the names of the Gauss-Newton result (inverse.gn.dataset): one script reads both
+        "estimate": ("parameter", res.best_theta, {"units": "m", "long_name": "best geometry"}),
+        "initial_value": ("parameter", theta0, {"units": "m"}),
+        "lower_bound": ("parameter", lay.lower, M),
+        "upper_bound": ("parameter", lay.upper, M),
         "parameter_x": ("parameter", lay.x, {"units": "m", "long_name": "position on track"}),
         "group": ("parameter", np.array([p.group for p in lay.parameters], dtype=str)),
         "reference_force": ("sample", reference.force, {"units": "N"}),
@@ -106,8 +107,11 @@ def identify_dataset(
         "initial_error": ((), res.initial_error, N),
         "best_error": ((), res.best_error, N),
     }
+    data["n_simulations"] = ((), np.int64(res.n_evaluations), {"units": "1"})
     if true_theta is not None:
-        data["true_parameters"] = ("parameter", np.asarray(true_theta, float), {"units": "m"})
+        t = np.asarray(true_theta, float)
+        data["true_value"] = ("parameter", t, {"units": "m"})
+        data["error"] = ("parameter", res.best_theta - t, {"units": "m"})
     ds = xr.Dataset(
         data,
         coords={

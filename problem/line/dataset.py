@@ -28,27 +28,20 @@ class SectionResult:
 
 
 def section_result_from_dataset(ds, section: str, inputs_hash: str = "") -> SectionResult:
-    """A :class:`SectionResult` from an identification result dataset: BO (``best_parameters``,
-    optional ``true_parameters`` and ``posterior_std``) or Gauss-Newton (``catenary_kind =
-    identify-gn``: ``estimate``, ``posterior_std``, optional ``error``; its chi2/nu per block
-    in the attributes, no ErrorFc)."""
+    """A :class:`SectionResult` from an identification result dataset, BO or Gauss-Newton
+    (``estimate``, optional ``error`` and ``posterior_std``; GN's chi2/nu of all data, BO's
+    ErrorFc before and after, in the attributes)."""
     names = tuple(str(n) for n in ds["parameter"].values)
     attrs: dict[str, Any] = {"algorithm": str(ds.attrs.get("algorithm", ""))}
-    err = std = None
+    est = tuple(float(v) for v in ds["estimate"].values)
+    err = tuple(float(v) for v in ds["error"].values) if "error" in ds else None
+    std = tuple(float(v) for v in ds["posterior_std"].values) if "posterior_std" in ds else None
     if ds.attrs.get("catenary_kind") == "identify-gn":
-        est = tuple(float(v) for v in ds["estimate"].values)
-        if "error" in ds:
-            err = tuple(float(v) for v in ds["error"].values)
         attrs["chi2_per_nu"] = float(ds["chi2"].sum() / ds["nu"].sum())
     else:
-        est = tuple(float(v) for v in ds["best_parameters"].values)
-        if "true_parameters" in ds:
-            err = tuple(float(v) for v in (ds["best_parameters"] - ds["true_parameters"]).values)
         for key in ("initial_error", "best_error"):
             if key in ds:
                 attrs[key] = float(ds[key])
-    if "posterior_std" in ds:
-        std = tuple(float(v) for v in ds["posterior_std"].values)
     attrs["inputs_hash"] = inputs_hash
     return SectionResult(section, names, est, err, std, attrs)
 

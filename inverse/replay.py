@@ -20,6 +20,8 @@ at ``restart_x``, e.g. Jacobian columns), ``static_solves`` (static-only request
 from __future__ import annotations
 
 import base64
+import contextlib
+import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -153,7 +155,28 @@ class ReplayingEvaluator:
         self.evaluator = evaluator
         self.counts = EvaluationCounts()
         self.wall_time = 0.0  # s of simulation (replayed ones: as journaled)
+        # what the evaluations are for (the GN phases: descent, swaps, multistart, polish,
+        # posterior): counts and wall time (s, of the map calls) by phase
+        self.phase = "descent"
+        self.by_phase: dict[str, EvaluationCounts] = {}
+        self.phase_time: dict[str, float] = {}
         self.use_journal(journal)
+
+    @contextlib.contextmanager
+    def in_phase(self, name: str):
+        """Count the evaluations of the ``with`` block under phase ``name``."""
+        before, self.phase = self.phase, name
+        try:
+            yield self
+        finally:
+            self.phase = before
+
+    def phase_table(self) -> dict[str, dict]:
+        """{phase: counts (:meth:`EvaluationCounts.to_dict`) and ``wall_time`` (s)}."""
+        return {
+            k: {**c.to_dict(), "wall_time": self.phase_time.get(k, 0.0)}
+            for k, c in self.by_phase.items()
+        }
 
     @property
     def n_workers(self) -> int:
@@ -166,13 +189,14 @@ class ReplayingEvaluator:
         self._recent: OrderedDict[bytes, tuple[int, ForwardResult]] = OrderedDict()
 
     def _count(self, req: EvalRequest, replayed: bool) -> None:
-        if req.static_only:
-            self.counts.static_solves += 1
-        elif req.restart_x is not None:
-            self.counts.restarted_runs += 1
-        else:
-            self.counts.full_runs += 1
-        self.counts.replayed += int(replayed)
+        for c in (self.counts, self.by_phase.setdefault(self.phase, EvaluationCounts())):
+            if req.static_only:
+                c.static_solves += 1
+            elif req.restart_x is not None:
+                c.restarted_runs += 1
+            else:
+                c.full_runs += 1
+            c.replayed += int(replayed)
 
     def _remember(self, i: int, req: EvalRequest, res: ForwardResult) -> None:
         if req.restart_x is None and req.stop_x is None:  # a complete result: a usable base
@@ -229,9 +253,12 @@ class ReplayingEvaluator:
         return self._replay(rec)
 
     def map(self, requests: Sequence[EvalRequest]) -> list[ForwardResult]:
+        t0 = time.perf_counter()
         out, todo, _ = replay_batch(
             self.journal, self._next, requests, self._replayed, self.evaluator.map, self._record
         )
+        elapsed = time.perf_counter() - t0
+        self.phase_time[self.phase] = self.phase_time.get(self.phase, 0.0) + elapsed
         computed = set(todo)
         for j, req in enumerate(requests):
             self._count(req, replayed=j not in computed)

@@ -314,6 +314,7 @@ def write_gn_result(
                                     "is misfit (else the posterior std)"},
     )  # fmt: skip
     _add_data_points(ds, gn.problem.observations, result)
+    _add_stage_table(ds, result.steps)
     for line in misfit_warnings(result.block_names, result.fit.chi2, result.fit.nu):
         warnings.warn(f"identify: {line}", UserWarning, stacklevel=2)
     ds.attrs.update(
@@ -327,6 +328,34 @@ def write_gn_result(
             evaluations_per_rank=np.array(log.per_rank, dtype=np.int64),
         )  # fmt: skip
     write_dataset_atomic(ds, Path(out))
+
+
+COUNT_KEYS = ("full_runs", "restarted_runs", "static_solves", "replayed")
+
+
+def _add_stage_table(ds, steps: list[dict]) -> None:
+    """Where the evaluations went: per step (``step``: label, stage, chi2 of all data before
+    and after, wall time in s, counts) and per phase of each step (``step_phase``: descent,
+    swaps, multistart, polish, posterior; counts and wall time of its evaluations)."""
+    if not steps:
+        return
+    one = {"units": "1"}
+    ds["step_label"] = ("step", [str(r["label"]) for r in steps])
+    ds["step_stage"] = ("step", [str(r["stage"]) for r in steps])
+    ds["step_chi2_before"] = ("step", [float(r["before"]["chi2"]) for r in steps], one)
+    ds["step_chi2_after"] = ("step", [float(r["after"]["chi2"]) for r in steps], one)
+    ds["step_wall_time"] = ("step", [float(r["wall_time"]) for r in steps], {"units": "s"})
+    for k in COUNT_KEYS:
+        ds[f"step_{k}"] = ("step", np.array([int(r["counts"][k]) for r in steps]), one)
+    rows = [(i, ph, c) for i, r in enumerate(steps) for ph, c in r.get("phases", {}).items()]
+    if not rows:
+        return
+    ds["phase_step"] = ("step_phase", np.array([i for i, _, _ in rows], np.int32), one)
+    ds["phase_name"] = ("step_phase", [ph for _, ph, _ in rows])
+    ds["phase_wall_time"] = ("step_phase", [float(c["wall_time"]) for *_, c in rows],
+                             {"units": "s"})  # fmt: skip
+    for k in COUNT_KEYS:
+        ds[f"phase_{k}"] = ("step_phase", np.array([int(c[k]) for *_, c in rows]), one)
 
 
 def _add_data_points(ds, observations, result) -> None:

@@ -55,6 +55,7 @@ class IdentificationResult:
     force: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # x, measured, fitted (N)
     survey: list[tuple[float, str, str, float, float]] = field(default_factory=list)
     sector: tuple[float, float] | None = None
+    steps: list[dict] = field(default_factory=list)  # GN: label, stage, chi2, counts, phases
 
     @property
     def groups(self) -> np.ndarray:
@@ -125,6 +126,23 @@ def _read_gn(ds, res: IdentificationResult) -> None:
     res.counts = {
         k[2:]: int(ds[k].values) for k in ds.data_vars if k.startswith("n_") and ds[k].ndim == 0
     }
+    if "step_label" in ds:
+        keys = ("full_runs", "restarted_runs", "static_solves", "replayed")
+        for i in range(ds.sizes["step"]):
+            phases = {}
+            if "phase_step" in ds:
+                for j in np.flatnonzero(ds.phase_step.values == i):
+                    phases[str(ds.phase_name.values[j])] = {
+                        **{k: int(ds[f"phase_{k}"].values[j]) for k in keys},
+                        "wall_time": float(ds.phase_wall_time.values[j]),
+                    }
+            res.steps.append(
+                {"label": str(ds.step_label.values[i]), "stage": str(ds.step_stage.values[i]),
+                 "chi2_before": float(ds.step_chi2_before.values[i]),
+                 "chi2_after": float(ds.step_chi2_after.values[i]),
+                 "wall_time": float(ds.step_wall_time.values[i]),
+                 **{k: int(ds[f"step_{k}"].values[i]) for k in keys}, "phases": phases}
+            )  # fmt: skip
     spec = json.loads(ds.attrs.get("spec", "{}") or "{}")
     res.case = str(spec.get("forward", {}).get("case", res.case))
     if "data_block" in ds:
@@ -227,6 +245,22 @@ def report_text(res: IdentificationResult) -> str:
             f"  block {b['name']}: chi2/nu {b['chi2_per_nu']:.3g} (99.9 % limit "
             f"{b['limit']:.3g}), residual RMS {b['rms']:.4g} {b['units']}{flag}"
         )
+    if res.steps:
+        lines.append(
+            f"  {'step':<24}{'phase':<12}{'full':>6}{'restarted':>10}{'static':>8}"
+            f"{'replayed':>9}{'wall (s)':>10}{'chi2 before':>13}{'chi2 after':>12}"
+        )
+        for r in res.steps:
+            lines.append(
+                f"  {r['label'][:23]:<24}{'(all)':<12}{r['full_runs']:>6}{r['restarted_runs']:>10}"
+                f"{r['static_solves']:>8}{r['replayed']:>9}{r['wall_time']:>10.1f}"
+                f"{r['chi2_before']:>13.5g}{r['chi2_after']:>12.5g}"
+            )
+            for ph, c in r["phases"].items():
+                lines.append(
+                    f"  {'':<24}{ph:<12}{c['full_runs']:>6}{c['restarted_runs']:>10}"
+                    f"{c['static_solves']:>8}{c['replayed']:>9}{c['wall_time']:>10.1f}"
+                )
     if res.error_history is not None:
         sims, err = res.error_history
         lines.append(f"  ErrorFc {err[0]:.3f} -> {err[-1]:.4f} N in {int(sims[-1])} simulations")

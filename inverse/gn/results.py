@@ -94,6 +94,10 @@ class GNResult:
     objective: float
     stop_reason: str
     curvature: MeasuredCurvature | None = None  # None: the Gauss-Newton Laplace posterior
+    # the record of each step run (inverse.gn.run.GNRun.run_step): stage, counts, the counts
+    # and wall time of each phase (descent, swaps, multistart, polish, posterior), chi2/nu
+    # before and after; the stage table of the result file
+    steps: list[dict] = field(default_factory=list)
 
     @property
     def std(self) -> np.ndarray:

@@ -127,6 +127,7 @@ class GNRun:
         self.joint = None  # the JointPosterior of the last step, when there are several windows
         self.steps = gn_steps(problem, self.cfg)
         self.n_done = 0
+        self.records: list[dict] = []  # one per step run, in order (the stage table)
 
     def run(self, step_runner: StepRunner | None = None) -> list[dict]:
         """Every step through ``step_runner`` (default :func:`run_inline`); their records."""
@@ -139,6 +140,7 @@ class GNRun:
         t0 = time.perf_counter()
         self.ev.use_journal(step_journal(self.journal_dir, self.key, step.label))
         before_counts = self.ev.counts.to_dict()
+        before_phases = self.ev.phase_table()
         problem = step_problem(self.problem, step)
         obs = problem.observations
         par = problem.parameters
@@ -182,8 +184,10 @@ class GNRun:
         record.update(
             name=step.task_name, label=step.label, stage=step.stage, spans=list(step.spans),
             block_names=[b.name for b in obs.blocks], counts=counts,
+            phases=_phase_difference(self.ev.phase_table(), before_phases),
             wall_time=time.perf_counter() - t0,
         )  # fmt: skip
+        self.records.append(record)
         return record
 
     def result(self) -> GNResult:
@@ -203,11 +207,25 @@ class GNRun:
             free, curvature = np.arange(len(self.problem.parameters)), j.curvature
         c = self.ev.counts
         counts = EvaluationCounts(c.full_runs, c.restarted_runs, c.static_solves, c.replayed)
-        return gn_result(
+        res = gn_result(
             self.problem, self.cfg, self.theta, self.nuisance, list(self.windows),
             (J, residual_w, difference, cov_free, objective, free), counts, last.stop_reason,
             curvature,
         )  # fmt: skip
+        res.steps = list(self.records)
+        return res
+
+
+def _phase_difference(now: dict[str, dict], before: dict[str, dict]) -> dict[str, dict]:
+    """The phases' counts and wall time of one step: ``now`` less ``before``, phases with
+    evaluations only."""
+    out = {}
+    for phase, row in now.items():
+        prev = before.get(phase, {})
+        d = {k: v - prev.get(k, 0) for k, v in row.items()}
+        if d["simulations"] or d["static_solves"]:
+            out[phase] = d
+    return out
 
 
 def identify_gn(

@@ -103,10 +103,12 @@ class Window(Globalisation, WindowPosterior):
             if not (swap_rounds < cfg.max_swap_rounds and (reason != "max_iterations" or crawling)):
                 break
             swap_rounds += 1
-            swapped, n, ranked = self.swap_trial(s, J)
+            with self.ev.in_phase("swaps"):
+                swapped, n, ranked = self.swap_trial(s, J)
             stats["swap_trials"] += n
             if swapped is None and cfg.multistart_starts and self.misfits(s):
-                swapped = self.multistart(s, ranked[: cfg.multistart_starts], stats, lam_ok)
+                with self.ev.in_phase("multistart"):
+                    swapped = self.multistart(s, ranked[: cfg.multistart_starts], stats, lam_ok)
             if swapped is None:
                 break
             stats["swaps_accepted"] += 1
@@ -115,7 +117,8 @@ class Window(Globalisation, WindowPosterior):
             stats["iterations"] += 1
             lam = lam_ok
             steps = 0  # a new descent from the swapped state, with its own step budget
-        s, J = self.polish(s, J, stats)
+        with self.ev.in_phase("polish"):
+            s, J = self.polish(s, J, stats)
         stats["stop_reason"] = reason
         return s, J, stats
 
@@ -166,7 +169,10 @@ def solve_window(
     if not np.isfinite(s.objective):
         raise UserError(f"window {tuple(spans)}: the start point's residual is not finite")
     s, J, st = win.solve(s)
-    cov, curvature = win.posterior(s, J) if posterior else (laplace_covariance(J, win.scale), None)
+    with ev.in_phase("posterior"):
+        cov, curvature = (
+            win.posterior(s, J) if posterior else (laplace_covariance(J, win.scale), None)
+        )
     obs = problem.observations
     return WindowResult(
         tuple(int(v) for v in spans),
@@ -201,10 +207,12 @@ def joint_posterior(
     """One full run and one Jacobian over all parameters at ``theta``, and the posterior there
     (its curvature measured as ``config`` says)."""
     cfg = config or GNConfig()
-    win = Window(problem, _as_replaying(evaluator, None), cfg, np.arange(len(problem.parameters)))
-    (s,) = win.full_runs([np.asarray(theta, dtype=float)], [np.asarray(nuisance, dtype=float)])
-    J = win.jacobian(s)
-    cov, curvature = win.posterior(s, J)
+    ev = _as_replaying(evaluator, None)
+    win = Window(problem, ev, cfg, np.arange(len(problem.parameters)))
+    with ev.in_phase("posterior"):
+        (s,) = win.full_runs([np.asarray(theta, dtype=float)], [np.asarray(nuisance, float)])
+        J = win.jacobian(s)
+        cov, curvature = win.posterior(s, J)
     obs = problem.observations
     difference = obs.predict(s.result, s.nuisance) - obs.observed
     return JointPosterior(J, s.residual_w, difference, cov, s.objective, curvature)

@@ -29,7 +29,7 @@ def reference(tmp_path_factory):
 def test_synthetic_reference_holds_truth_and_statistics(reference):
     _, _, ref = reference
     with xr.open_dataset(ref) as ds:
-        truth = ds.true_value
+        truth = ds.true_parameters
         droppers = [str(n).startswith("L_d.s03") for n in ds.parameter.values]
         assert np.count_nonzero(truth.values[droppers]) == 16
         assert np.all(np.abs(truth.values) <= 0.025 + 1e-12)

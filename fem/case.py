@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from fem.case_schema import (
+from fem.case_declarations import (
     DIMENSIONLESS,
     Check,
     Count,
@@ -37,11 +37,11 @@ from fem.case_schema import (
     NumberSpec,
     declare,
     given,
-    read_table,
     spec,
     string,
     tables,
 )
+from fem.case_schema import read_table
 from fem.errors import CaseError
 
 __all__ = [

@@ -33,48 +33,19 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from fem.case_declarations import (  # noqa: F401 - the declarations, re-exported
+from fem.case_declarations import (
     _METADATA_KEY,
     DIMENSIONLESS,
-    Bound,
     Check,
-    Count,
     KeyProblem,
     NumberSpec,
-    Range,
     SchemaError,
     TablesSpec,
     TextSpec,
-    _fmt,
     _Given,
-    declare,
-    given,
-    spec,
-    string,
-    tables,
 )
 
-__all__ = [
-    "Bound",
-    "Check",
-    "Count",
-    "DIMENSIONLESS",
-    "KeyProblem",
-    "NumberSpec",
-    "Range",
-    "SchemaError",
-    "TablesSpec",
-    "TextSpec",
-    "check_schema",
-    "declare",
-    "declared_keys",
-    "given",
-    "read_table",
-    "show",
-    "spec",
-    "string",
-    "tables",
-]
+__all__ = ["check_schema", "declared_keys", "read_table", "show"]
 
 
 # --------------------------------------------------------------------------------------------

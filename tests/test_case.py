@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from fem.case import EXTRA_KEYS, Case, CaseError, builtin_case_names, load_case, parse_case
-from fem.case_schema import (
+from fem.case_declarations import (
     DIMENSIONLESS,
     Bound,
     KeyProblem,
@@ -20,11 +20,9 @@ from fem.case_schema import (
     Range,
     SchemaError,
     TextSpec,
-    check_schema,
-    declared_keys,
-    read_table,
     spec,
 )
+from fem.case_schema import check_schema, declared_keys, read_table
 from fem.errors import UserError
 
 # Table 1 of the paper.

@@ -10,7 +10,7 @@ from collections.abc import Callable
 import numpy as np
 
 from common.errors import UserError
-from fem.case_schema import Range
+from fem.case_declarations import Range
 
 __all__ = ["SPEED_RANGE", "ranged", "check_model_size", "model_size_estimate", "machine_memory"]
 

@@ -75,6 +75,9 @@ def replay_batch(
     return out, todo, rows
 
 
+COUNT_KINDS = ("full_runs", "restarted_runs", "static_solves", "replayed")  # the fields below
+
+
 @dataclass
 class EvaluationCounts:
     """Evaluations of a run by kind (replayed ones are counted in their kind too)."""

@@ -31,6 +31,7 @@ from inverse.misfit import chi2_limit_per_nu, misfit_warnings
 from inverse.mpi_evaluator import ForwardFactory
 from inverse.record_observation import RecordObservation
 from inverse.reference import load_reference, read_record
+from inverse.replay import COUNT_KINDS
 from inverse.residuals import ObservationSet
 from inverse.store import run_key
 from inverse.survey import SurveyObservation, read_survey
@@ -330,9 +331,6 @@ def write_gn_result(
     write_dataset_atomic(ds, Path(out))
 
 
-COUNT_KEYS = ("full_runs", "restarted_runs", "static_solves", "replayed")
-
-
 def _add_stage_table(ds, steps: list[dict]) -> None:
     """Where the evaluations went: per step (``step``: label, stage, chi2 of all data before
     and after, wall time in s, counts) and per phase of each step (``step_phase``: descent,
@@ -345,7 +343,7 @@ def _add_stage_table(ds, steps: list[dict]) -> None:
     ds["step_chi2_before"] = ("step", [float(r["before"]["chi2"]) for r in steps], one)
     ds["step_chi2_after"] = ("step", [float(r["after"]["chi2"]) for r in steps], one)
     ds["step_wall_time"] = ("step", [float(r["wall_time"]) for r in steps], {"units": "s"})
-    for k in COUNT_KEYS:
+    for k in COUNT_KINDS:
         ds[f"step_{k}"] = ("step", np.array([int(r["counts"][k]) for r in steps]), one)
     rows = [(i, ph, c) for i, r in enumerate(steps) for ph, c in r.get("phases", {}).items()]
     if not rows:
@@ -354,7 +352,7 @@ def _add_stage_table(ds, steps: list[dict]) -> None:
     ds["phase_name"] = ("step_phase", [ph for _, ph, _ in rows])
     ds["phase_wall_time"] = ("step_phase", [float(c["wall_time"]) for *_, c in rows],
                              {"units": "s"})  # fmt: skip
-    for k in COUNT_KEYS:
+    for k in COUNT_KINDS:
         ds[f"phase_{k}"] = ("step_phase", np.array([int(c[k]) for *_, c in rows]), one)
 
 

@@ -20,6 +20,7 @@ import numpy as np
 from common.errors import UserError
 from inverse.io import read_dataset
 from inverse.misfit import chi2_limit_per_nu
+from inverse.replay import COUNT_KINDS
 
 __all__ = [
     "IdentificationResult",
@@ -127,7 +128,7 @@ def _read_gn(ds, res: IdentificationResult) -> None:
         k[2:]: int(ds[k].values) for k in ds.data_vars if k.startswith("n_") and ds[k].ndim == 0
     }
     if "step_label" in ds:
-        keys = ("full_runs", "restarted_runs", "static_solves", "replayed")
+        keys = COUNT_KINDS
         for i in range(ds.sizes["step"]):
             phases = {}
             if "phase_step" in ds:
@@ -149,10 +150,9 @@ def _read_gn(ds, res: IdentificationResult) -> None:
         blk = ds.data_block.values
         for i, b in enumerate(res.blocks):
             sel = blk == i
-            x, obs, pred = ds.data_x.values[sel], ds.data_observed.values[sel], None
-            pred = ds.data_predicted.values[sel]
             if b["name"].startswith("force:") and res.force is None:
-                res.force = (x, obs, pred)
+                res.force = (ds.data_x.values[sel], ds.data_observed.values[sel],
+                             ds.data_predicted.values[sel])  # fmt: skip
     for o in spec.get("observations", []):
         if o.get("kind") == "survey" and Path(o.get("path", "")).exists():
             from inverse.survey import read_survey

@@ -10,7 +10,8 @@ import xarray as xr
 
 from inverse.evaluator import SerialEvaluator
 from inverse.gn.run import identify_gn
-from problem.gn import COUNT_KEYS, _add_stage_table, gn_run_config
+from inverse.replay import COUNT_KINDS
+from problem.gn import _add_stage_table, gn_run_config
 from tests.support.gn_toys import CausalToy
 from tests.test_gn_windows import _problem
 
@@ -31,18 +32,18 @@ def test_the_stage_table_adds_up_and_survives_a_resume(tmp_path):
     steps = res.steps
     assert [s["stage"] for s in steps][0] == "static" and len(steps) >= 3
     totals = res.counts.to_dict()
-    for k in COUNT_KEYS:
+    for k in COUNT_KINDS:
         assert _sum([s["counts"] for s in steps], k) == totals[k], k
     for s in steps:
         assert set(s["phases"]) <= PHASES and s["phases"], s["label"]
-        for k in COUNT_KEYS:
+        for k in COUNT_KINDS:
             assert sum(int(c[k]) for c in s["phases"].values()) == s["counts"][k], (s["label"], k)
     assert any("posterior" in s["phases"] for s in steps)
     assert len(toy.requests) == totals["simulations"] + totals["static_solves"]
     # the result file's table, and a resume that replays every evaluation
     ds = xr.Dataset()
     _add_stage_table(ds, steps)
-    for k in COUNT_KEYS:
+    for k in COUNT_KINDS:
         assert int(ds[f"step_{k}"].sum()) == totals[k] == int(ds[f"phase_{k}"].sum()), k
     again = identify_gn(prob, SerialEvaluator(CausalToy(par, x, survey_points=pts)), config=cfg,
                         journal_dir=tmp_path, key="k")  # fmt: skip

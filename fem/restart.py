@@ -24,7 +24,7 @@ def initial_contact(geo: PathGeometry, pm, x0: float) -> tuple[float, np.ndarray
     return H, F, z
 
 
-# 2: a restart on another static state carries the pantograph over (session 6); results of
+# 2: a restart on another static state carries the pantograph over; results of
 # restarted runs differ from revision 1's, so resume keys include it
 RESTART_REVISION = 2
 

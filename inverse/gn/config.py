@@ -12,10 +12,10 @@ __all__ = ["GN_REVISION", "USER_OPTIONS", "GNConfig", "options_help"]
 
 # the optimiser's revision, part of a run's resume key: a change of its logic that takes another
 # path from the same config must not replay (and then contradict) an older run's journals
-# 2: swaps after a crawling descent, a step budget per descent (session 5); 3: a new descent
-# of a window starts at the damping of the last accepted step, not at lambda0 (session 6);
-# 4: the damping follows a trust radius with MINPACK's updates (session 7); 5: multistart
-# starts ranked by the Phi predicted after refitting the swapped candidate (session 8); 6: a
+# 2: swaps after a crawling descent, a step budget per descent; 3: a new descent
+# of a window starts at the damping of the last accepted step, not at lambda0;
+# 4: the damping follows a trust radius with MINPACK's updates; 5: multistart
+# starts ranked by the Phi predicted after refitting the swapped candidate; 6: a
 # descent whose damping has grown tries the Gauss-Newton step (lambda0) before it stops; 7:
 # the multistart trigger looks at each data block's chi2, not at chi2 pooled over all blocks
 GN_REVISION = 7

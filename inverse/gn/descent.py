@@ -100,7 +100,7 @@ class Descent(WindowBase):
         rejected step, the next step is as long as the minimum of the parabola through Phi at
         0 (value and slope) and at the trial, between 0.1 and 0.5 of the step's length. The
         fixed growth of lambda after a rejection (x2, then x4, ...) took two rejections on
-        average to reach a step the forward accepts (session 6).
+        average to reach a step the forward accepts.
         """
         steps = self._steps(s, J)
         for _ in range(MAX_REJECTIONS):

@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from inverse.evaluator import EvalRequest, SerialEvaluator
+from inverse.evaluator import SerialEvaluator
 from inverse.force_residual import filter_noise, nyquist_step
 from inverse.gn.run import identify_gn
 from inverse.gn.state import GNProblem
@@ -28,6 +28,7 @@ from tests.support.gn_toys import (
     CausalToy,
     SwapToy,
     butter_lowpass,
+    central_difference_jacobian,
     dropper_parameters,
     model_grid,
     pair_parameters,
@@ -135,15 +136,7 @@ def truncation():
         "ref", x, x, rec, (10, 150), SPEED, DT, 2.0, butter_lowpass, estimate=()
     )
     prob = GNProblem(par, ObservationSet([obs]))
-    h = 2e-4
-    ref = []
-    for i in range(len(par)):
-        d = np.zeros(len(par))
-        d[i] = h
-        fp = obs.predict(toy(EvalRequest(theta + d)), np.zeros(0))
-        fm = obs.predict(toy(EvalRequest(theta - d)), np.zeros(0))
-        ref.append((fp - fm) / (2 * h))
-    ref = obs.blocks[0].whiten(np.column_stack(ref))
+    ref = central_difference_jacobian(toy, obs, theta)
     print("| column length (m) | max relative error (norm) | mean samples simulated |")
     print("|---|---|---|")
     for length in (None, 40.0, 20.0, 10.0, 3.0):

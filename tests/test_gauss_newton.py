@@ -26,6 +26,7 @@ from tests.support.gn_toys import (
     LinearToy,
     SwapToy,
     butter_lowpass,
+    central_difference_jacobian,
     dropper_parameters,
     model_grid,
     pair_parameters,
@@ -192,25 +193,11 @@ def test_restarted_truncated_columns_match_full_central_differences():
     )
     assert all(r.stop_x is not None and r.restart_x is not None for r in toy.requests[1:])
     short, _ = jacobian_at(prob, ev, theta, config=toy_config(column_margin=5.0, column_length=3.0))
-    h = 2e-4
-    ref = []
-    for i in range(len(par)):
-        d = np.zeros(len(par))
-        d[i] = h
-        fp = obs.predict(toy(_req(theta + d)), np.zeros(0))
-        fm = obs.predict(toy(_req(theta - d)), np.zeros(0))
-        ref.append((fp - fm) / (2 * h))
-    ref = obs.blocks[0].whiten(np.column_stack(ref))
+    ref = central_difference_jacobian(toy, obs, theta)
     rel = np.linalg.norm(cheap - ref, axis=0) / np.linalg.norm(ref, axis=0)
     assert rel.max() < 0.05
     rel_short = np.linalg.norm(short - ref, axis=0) / np.linalg.norm(ref, axis=0)
     assert rel_short.min() > 0.05  # truncating before the column decayed is visible
-
-
-def _req(theta):
-    from inverse.evaluator import EvalRequest
-
-    return EvalRequest(np.asarray(theta, dtype=float))
 
 
 def test_interrupted_run_replays_its_journal(tmp_path):

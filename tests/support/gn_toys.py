@@ -79,6 +79,19 @@ def dropper_parameters(
     )
 
 
+def central_difference_jacobian(toy, obs, theta: np.ndarray, h: float = 2e-4) -> np.ndarray:
+    """(n_data, n) whitened central differences (step ``h`` m) of the force record ``obs``
+    from full runs of ``toy``: the reference restarted and truncated columns are checked on."""
+    cols = []
+    for i in range(theta.size):
+        d = np.zeros(theta.size)
+        d[i] = h
+        fp = obs.predict(toy(EvalRequest(theta + d)), np.zeros(0))
+        fm = obs.predict(toy(EvalRequest(theta - d)), np.zeros(0))
+        cols.append((fp - fm) / (2 * h))
+    return obs.blocks[0].whiten(np.column_stack(cols))
+
+
 def model_grid(length: float, speed: float = SPEED, dt: float = DT) -> np.ndarray:
     """Sample positions (m) of a run over ``length`` m at ``speed`` m/s every ``dt`` s."""
     return np.arange(0.0, length, speed * dt)

@@ -18,10 +18,11 @@ static solves) and ``io`` (the result file, its journal folder and the line data
 The projection takes a 100 km line of ``--sections`` sections of 22 spans (the full ``ca220``:
 spans 8-18 identified, 209 parameters), one section per Slurm job at a time, on N jobs, from:
 the measured simulations per parameter of the small sections (scaled by the parameter count,
-209 / 32), the full case's measured cost of one full run (``--full-run-s``, README: 4.7 s
-per candidate, 12 000 modes, one rank), of a restarted run (``--restarted-run-s``, README: 2.1-
-2.7 s in the full-sector A4 run) and of a static solve (0.58 s), and the cold 12 000-mode basis
-(``--basis-s``, README: 402 s on one rank; the lead's fresh measurement replaces it). With
+209 / 32), the full case's measured cost of one full run (``--full-run-s``: 4.7 s per
+candidate, 12 000 modes, one rank, docs/orchestration.md), of a restarted run
+(``--restarted-run-s``: 2.1-2.7 s in the full-sector A4 run, docs/bayesian-optimisation.md) and
+of a static solve (0.58 s, docs/performance.md), and the cold 12 000-mode basis (``--basis-s``:
+402 s on one rank, docs/model.md; a newer measurement goes in here). With
 ``--ranks-per-job R`` the Jacobian batches are spread over R ranks at ``--efficiency``.
 """
 
@@ -283,7 +284,8 @@ def project(small: dict, args) -> None:
     )
     print(
         f"- full run {args.full_run_s:.1f} s, restarted column {args.restarted_run_s:.1f} s "
-        f"(README, full ca220); the geometry alone would give {f_full:.2f} of a full run "
+        f"(full ca220, docs/orchestration.md); the geometry alone would give {f_full:.2f} of "
+        "a full run "
         f"(margin {args.restart_margin:g} m), but on ca220-small the measured ratio is "
         f"{measured_ratio:.2f} against {f_small:.2f} from the geometry (fixed per-run costs: "
         f"static solve, filter), so the measured full-case figure is used; static solve "
@@ -323,15 +325,15 @@ def main(argv=None) -> int:
     p.add_argument("--sections", type=int, default=80, help="projection: sections of the line")
     p.add_argument("--jobs", type=int, nargs="+", default=[1, 8, 32, 80], help="Slurm jobs N")
     p.add_argument("--basis-s", type=float, default=402.0,
-                   help="s, cold 12 000-mode ca220 basis on one rank (README: 402 s)")  # fmt: skip
+                   help="s, cold 12 000-mode ca220 basis, one rank (docs/model.md)")  # fmt: skip
     p.add_argument("--full-run-s", type=float, default=4.7,
-                   help="s, one full ca220 run, 12 000 modes, 1 rank (README: 4.7 s)")  # fmt: skip
+                   help="s, one full ca220 run, 12 000 modes (docs/orchestration.md)")  # fmt: skip
     p.add_argument("--restarted-run-s", type=float, default=2.4,
-                   help="s, one restarted ca220 run (README A4 full: 2.1-2.7 s)")  # fmt: skip
+                   help="s, one restarted ca220 run (docs/bayesian-optimisation.md)")  # fmt: skip
     p.add_argument("--ranks-per-job", type=int, default=8, help="projection: ranks per job")
     p.add_argument("--efficiency", type=float, default=0.9, help="Jacobian batch efficiency")
     p.add_argument("--static-s", type=float, default=0.58,
-                   help="s, one static solve of ca220 (README: 0.58 s)")  # fmt: skip
+                   help="s, one static solve of ca220 (docs/performance.md: 0.58 s)")  # fmt: skip
     p.add_argument("--restart-margin", type=float, default=5.0, help="m, GN's restart margin")
     p.add_argument("--project-only", action="store_true",
                    help="no measurement: project from --small JSON figures")  # fmt: skip

@@ -61,7 +61,7 @@ TOKEN_HELP = (
     "midspan), survey:droppers, survey:every:DX"
 )
 # Jacobian columns on the FE forward: one restart position per span (the forward keeps one
-# incumbent state per restart position), one span before it (README: the causality restart)
+# incumbent state per restart position), one span before it (docs/performance.md: restart error)
 FE_JACOBIAN = {"column_margin": 60.0}
 
 

@@ -23,7 +23,7 @@ __all__ = [
     "default_cache_dir",
 ]
 
-DEFAULT_F_MAX_HZ = 60.0  # Hz; modes kept for the 20 Hz band (README, modal convergence)
+DEFAULT_F_MAX_HZ = 60.0  # Hz; modes kept for the 20 Hz band (docs/performance.md)
 OBSERVATION_KINDS = ("force", "survey")
 
 

@@ -175,8 +175,8 @@ def variants() -> list[Variant]:
         Variant("speed-0.95", "speed", "x0.95", None, needs_basis=False, speed_factor=0.95),
         Variant("speed-1.05", "speed", "x1.05", None, needs_basis=False, speed_factor=1.05),
     ]
-    # No second published three-mass set can be cited with certainty here (see the README
-    # section); the pantograph enters through these perturbations of the shipped set instead.
+    # No second published three-mass set can be cited with certainty (docs/assumptions.md);
+    # the pantograph enters through these perturbations of the shipped set instead.
     for key, i, label, factors in (
         ("mass", 0, "head mass", (0.8, 1.2)),
         ("stiffness", 0, "head suspension k1", (0.8, 1.2)),

@@ -453,7 +453,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--error-level", type=float, default=2.6,
         help="N; ErrorFc at which to count unresolved directions (default: the final error of "
-        "the README's A4 run on ca220-small)",
+        "the A4 run on ca220-small in docs/bayesian-optimisation.md)",
     )  # fmt: skip
     ap.add_argument(
         "--base-seed", type=int, default=None,

@@ -63,8 +63,8 @@ def test_a4_recovers_dropper_lengths(tmp_path):
     r = identify(DROPPERS, SerialEvaluator(toy), ref, "A4", A4_CFG, out, true_theta=truth)
     assert r.initial_error > 2.0  # N
     # BO's path changes with the rounding of the BLAS kernel (the GP fits): measured over eight
-    # OPENBLAS_CORETYPE settings on an AMD EPYC 59-88x and 0.51-1.14 mm, >= 100x on the AVX-512
-    # machines of earlier sessions; pure random search (n_initial_points = n_calls) 10.5x and
+    # OPENBLAS_CORETYPE settings on an AMD EPYC 59-88x and 0.51-1.14 mm, >= 100x on AVX-512
+    # machines; pure random search (n_initial_points = n_calls) 10.5x and
     # 2.77 mm
     assert r.initial_error / r.best_error >= 30.0
     assert np.max(np.abs(r.best_theta - truth)) < 2e-3  # m, of +-25 mm

@@ -2,7 +2,7 @@
 identify its dropper lengths with A4 (reduced budget so the test fits CI).
 
 Measured with a larger budget (20 calls per pair, 8 passes, 1282 simulations): ErrorFc
-47.3 N -> 2.6 N (18x); see README for the curve and the recovered lengths.
+47.3 N -> 2.6 N (18x); docs/bayesian-optimisation.md has the curve and the recovered lengths.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def test_synthetic_reference_holds_truth_and_statistics(reference):
 def test_a4_on_span_3_reduces_error(reference):
     """Two passes of A4 over span 3 (16 calls per pair): measured ErrorFc 47.3 N -> 11.9 N
     (4.0x). Lowering ErrorFc does not bring the geometry to the truth: some pairs land in
-    wrong basins (README, identification results)."""
+    wrong basins (docs/bayesian-optimisation.md)."""
     d, cache, ref = reference
     cfg = d / "bo.toml"
     cfg.write_text(

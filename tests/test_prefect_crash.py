@@ -303,8 +303,8 @@ def test_killed_flow_run_process_crashed_by_worker(server):
         assert "exited with status code" in state["message"], _timeline(server, run_id)
         assert worker.poll() is None  # the worker goes on
     finally:
-        # and stops here: left polling crash-local, it took the next test's run in CI (session
-        # 10) and reported it CRASHED 2 s after the kill, while the "lost" worker was another
+        # and stops here: left polling crash-local, it took the next test's run in CI and
+        # reported it CRASHED 2 s after the kill, while the "lost" worker was another
         _stop(worker)
 
 

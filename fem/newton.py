@@ -1,9 +1,9 @@
 """Newton's method with a PETSc linear solver (distributed matrices, options with a prefix).
 
 Every rank evaluates the (cheap) global residual and Jacobian in numpy; the linear solve runs
-on distributed PETSc matrices. ``modified_newton_solve`` reuses one factorised Jacobian
-(``FactorisedJacobian``) for all iterations, for solves that start next to a known solution.
-Defaults: ``preonly`` + LU with MUMPS; override from the command line, e.g.
+on distributed PETSc matrices. One loop, :func:`newton_solve`: full Newton, or modified Newton
+reusing a factorised Jacobian (:class:`FactorisedJacobian`) for solves that start next to a
+known solution. Defaults: ``preonly`` + LU with MUMPS; override from the command line, e.g.
 ``-static_ksp_type gmres -static_pc_type hypre``. On one rank with no PETSc option of the
 prefix set, a symmetric positive definite Jacobian is factorised instead as a band matrix in a
 bandwidth-reducing ordering (:class:`fem.banded_inverse.BandedCholesky`: ~10 ms against
@@ -37,7 +37,8 @@ class NewtonReport:
     iterations: int
     residual_norm: float  # max |R| at the solution, in the residual's units
     history: tuple[float, ...]
-    factorisations: int = -1  # Jacobians factorised (-1: one per iteration, full Newton)
+    # Jacobians factorised after the given first one (-1: full Newton, one per iteration)
+    factorisations: int = -1
 
 
 _RCM_CACHE: dict = {}
@@ -88,78 +89,9 @@ def _make_ksp(comm: MPI.Comm, prefix: str):
     return ksp
 
 
-def newton_solve(
-    residual: Callable[[np.ndarray], np.ndarray],
-    jacobian: Callable[[np.ndarray], sp.csr_matrix],
-    x0: np.ndarray,
-    comm: MPI.Comm,
-    *,
-    prefix: str = "static_",
-    atol: float = 1e-6,
-    step_tol: float = 1e-12,
-    max_it: int = 50,
-    max_step: float = 0.5,
-    symmetric: bool = False,
-    ordering: np.ndarray | None = None,
-) -> tuple[np.ndarray, NewtonReport]:
-    """Solve residual(x) = 0 from x0; converged when max|R| < atol and max|dx| < step_tol-ish.
-
-    Steps are full Newton steps, scaled down only when an entry exceeds ``max_step``.
-    ``symmetric``: the Jacobian is symmetric (a stiffness), so on one rank without PETSc options
-    it is factorised as a band matrix (module docstring) in the bandwidth-reducing ``ordering``
-    (new index -> unknown; default reverse Cuthill-McKee).
-    """
-    from fem.petsc_util import array_to_petsc, csr_to_petsc, petsc_to_array
-
-    x = np.array(x0, dtype=float)
-    ksp = _make_ksp(comm, prefix)
-    banded = symmetric and _use_banded(comm, prefix)
-    history = []
-    r = residual(x)
-    for it in range(max_it + 1):
-        rn = float(np.max(np.abs(r)))
-        history.append(rn)
-        if rn < atol:
-            ksp.destroy()
-            return x, NewtonReport(it, rn, tuple(history))
-        if it == max_it:
-            break
-        J = jacobian(x)
-        # tried at every iterate: a tangent that is indefinite far from the solution (slack
-        # droppers at the start of an as-built solve) is positive definite near it
-        fac = _banded_factor(J, ordering) if banded else None
-        if fac is not None:
-            dx = fac.solve(-r)
-        else:  # not positive definite (or not serial): PETSc for this step
-            A = csr_to_petsc(J, comm)
-            ksp.setOperators(A)
-            b = array_to_petsc(-r, comm)
-            dx_vec = b.duplicate()
-            ksp.solve(b, dx_vec)
-            dx = petsc_to_array(dx_vec)
-            for v in (A, b, dx_vec):
-                v.destroy()
-        # full Newton steps (the stiff steady arms make residual-norm line searches stall),
-        # limited to max_step so a poor start cannot jump far
-        step = min(1.0, max_step / max(float(np.max(np.abs(dx))), 1e-300))
-        x = x + step * dx
-        r = residual(x)
-        if _DEBUG:
-            print(it, rn, step, np.abs(dx).max(), np.argmax(np.abs(r)))
-        if step * np.max(np.abs(dx)) < step_tol and float(np.max(np.abs(r))) < 1e3 * atol:
-            ksp.destroy()
-            rn = float(np.max(np.abs(r)))
-            history.append(rn)
-            return x, NewtonReport(it + 1, rn, tuple(history))
-    ksp.destroy()
-    raise NewtonDivergedError(
-        f"Newton did not converge in {max_it} iterations: max|R| history {history[-5:]}"
-    )
-
-
 class FactorisedJacobian:
     """A Jacobian factorised once (PETSc KSP, options ``prefix``; banded Cholesky if
-    ``symmetric``, as :func:`newton_solve`) and reused for many solves.
+    ``symmetric``, module docstring) and reused for many solves.
 
     ``solve(r)`` returns ``J^-1 r`` (global array on every rank). Collective on ``comm``.
     """
@@ -176,8 +108,11 @@ class FactorisedJacobian:
         self.comm = comm
         self.n_solves = 0
         banded = symmetric and _use_banded(comm, prefix)
+        # tried for every Jacobian: a tangent that is indefinite far from the solution (slack
+        # droppers at the start of an as-built solve) is positive definite near it
         self._banded = _banded_factor(J, ordering) if banded else None
-        if self._banded is None:
+        self._A = self._ksp = None
+        if self._banded is None:  # not positive definite (or not serial): PETSc
             from fem.petsc_util import csr_to_petsc
 
             self._A = csr_to_petsc(J, comm)
@@ -199,14 +134,22 @@ class FactorisedJacobian:
         x.destroy()
         return out
 
+    def destroy(self) -> None:
+        """Free the PETSc objects now (collective), not when garbage collection gets to them."""
+        for obj in (self._ksp, self._A):
+            if obj is not None:
+                obj.destroy()
+        self._A = self._ksp = None
+        self._banded = None
 
-def modified_newton_solve(
+
+def newton_solve(
     residual: Callable[[np.ndarray], np.ndarray],
     jacobian: Callable[[np.ndarray], sp.csr_matrix],
     x0: np.ndarray,
     comm: MPI.Comm,
-    first: FactorisedJacobian,
     *,
+    first: FactorisedJacobian | None = None,
     prefix: str = "static_",
     atol: float = 1e-6,
     step_tol: float = 1e-12,
@@ -216,34 +159,62 @@ def modified_newton_solve(
     symmetric: bool = False,
     ordering: np.ndarray | None = None,
 ) -> tuple[np.ndarray, NewtonReport]:
-    """Newton's method that keeps a factorised Jacobian while it contracts (modified Newton).
+    """Solve residual(x) = 0 from x0; converged when max|R| < atol, or when a step is below
+    ``step_tol`` and max|R| below 1000 ``atol``.
 
-    Starts with the factorisation ``first`` (e.g. of a nearby solution); after any step that
-    reduces max|R| by less than the factor ``max_ratio`` it factorises ``jacobian`` at the new
-    iterate and goes on with that one. Convergence as :func:`newton_solve`. The iterates
-    depend only on the inputs (deterministic). ``report.factorisations`` counts the new ones.
+    Steps are full Newton steps, scaled down only when an entry exceeds ``max_step`` (the
+    stiff steady arms make residual-norm line searches stall; the limit keeps a poor start
+    from jumping far). When to factorise is the one policy choice:
+
+    - ``first`` None: full Newton, ``jacobian`` factorised at every iterate
+      (``report.factorisations`` = -1);
+    - ``first`` a :class:`FactorisedJacobian` (e.g. of a nearby solution): modified Newton,
+      ``first`` kept while max|R| contracts by at least the factor ``max_ratio`` per step, and
+      ``jacobian`` factorised at the new iterate after any step that does not
+      (``report.factorisations`` counts these; ``first`` is left to its owner).
+
+    ``symmetric``: the Jacobian is symmetric (a stiffness), so on one rank without PETSc options
+    it is factorised as a band matrix (module docstring) in the bandwidth-reducing ``ordering``
+    (new index -> unknown; default reverse Cuthill-McKee). The iterates depend only on the
+    inputs (deterministic).
     """
+    full = first is None
     x = np.array(x0, dtype=float)
-    J = first
+    J, own = first, None  # own: the factorisation this loop made, freed on return
     n_fact = 0
     r = residual(x)
     history = [float(np.max(np.abs(r)))]
-    for it in range(max_it + 1):
+
+    def report(it: int) -> NewtonReport:
+        return NewtonReport(it, history[-1], tuple(history), -1 if full else n_fact)
+
+    try:
+        for it in range(max_it):
+            if history[-1] < atol:
+                return x, report(it)
+            if J is None:
+                J = own = FactorisedJacobian(
+                    jacobian(x), comm, prefix, symmetric=symmetric, ordering=ordering
+                )
+                n_fact += 1
+            dx = J.solve(-r)
+            step = min(1.0, max_step / max(float(np.max(np.abs(dx))), 1e-300))
+            x = x + step * dx
+            r = residual(x)
+            history.append(float(np.max(np.abs(r))))
+            if _DEBUG:
+                print(it, history[-2], step, np.abs(dx).max(), np.argmax(np.abs(r)))
+            if step * np.max(np.abs(dx)) < step_tol and history[-1] < 1e3 * atol:
+                return x, report(it + 1)
+            if full or not history[-1] <= max_ratio * history[-2]:
+                if own is not None:
+                    own.destroy()
+                J = own = None  # factorise at the new iterate
         if history[-1] < atol:
-            return x, NewtonReport(it, history[-1], tuple(history), n_fact)
-        if it == max_it:
-            break
-        dx = J.solve(-r)
-        step = min(1.0, max_step / max(float(np.max(np.abs(dx))), 1e-300))
-        x = x + step * dx
-        r = residual(x)
-        history.append(float(np.max(np.abs(r))))
-        if step * np.max(np.abs(dx)) < step_tol and history[-1] < 1e3 * atol:
-            return x, NewtonReport(it + 1, history[-1], tuple(history), n_fact)
-        if not history[-1] <= max_ratio * history[-2]:
-            J = FactorisedJacobian(jacobian(x), comm, prefix, symmetric=symmetric,
-                                   ordering=ordering)  # fmt: skip
-            n_fact += 1
+            return x, report(max_it)
+    finally:
+        if own is not None:
+            own.destroy()
     raise NewtonDivergedError(
-        f"modified Newton did not converge in {max_it} iterations: max|R| {history[-5:]}"
+        f"Newton did not converge in {max_it} iterations: max|R| history {history[-5:]}"
     )

@@ -26,7 +26,6 @@ from fem.model import UZ, Model
 from fem.newton import (
     FactorisedJacobian,
     NewtonReport,
-    modified_newton_solve,
     newton_solve,
 )
 
@@ -388,8 +387,8 @@ def solve_static(
     initial : a solved state of the same design to start from (the incumbent of an
         identification, a few millimetres away): Newton from ``initial.u`` with its tangent,
         factorised once per ``initial`` and reused by every solve that starts from it, and
-        refactorised only after a step that does not contract
-        (:func:`fem.newton.modified_newton_solve`). The result depends only on (design,
+        refactorised only after a step that does not contract (modified Newton,
+        :func:`fem.newton.newton_solve` with ``first``). The result depends only on (design,
         deviations, initial), never on what ran before in the process.
     atol : N, converged when every residual force is below it.
     """
@@ -406,16 +405,13 @@ def solve_static(
         return tangent(model, bar_state(model, u, L0))
 
     sym = {"symmetric": True, "ordering": track_ordering(model)}  # the tangent is a stiffness
-    out = None
     if initial is not None:
         if u0 is not None:
             raise ValueError("solve_static: give u0 or initial, not both")
-        J = incumbent_tangent(model, initial, comm, prefix)
-        out = modified_newton_solve(res, jac, initial.u, comm, J, prefix=prefix, atol=atol, **sym)
-    if out is None:
-        start = design.u if u0 is None else u0
-        out = newton_solve(res, jac, start, comm, prefix=prefix, atol=atol, **sym)
-    u, report = out
+        first, start = incumbent_tangent(model, initial, comm, prefix), initial.u
+    else:
+        first, start = None, design.u if u0 is None else u0
+    u, report = newton_solve(res, jac, start, comm, first=first, prefix=prefix, atol=atol, **sym)
     return StaticState(
         u=u,
         dropper_length=L0,
@@ -447,10 +443,10 @@ def solve_static_batch(
     step from ``initial.u`` is each candidate's linearised increment ``-K_t^-1 R_c(u_inc)``,
     the next ones its Newton corrections with the same factor (modified Newton, steps limited
     to ``max_step`` m, converged when every residual force is below ``atol`` N, as
-    :func:`fem.newton.modified_newton_solve`). A candidate whose residual stops contracting
-    (by less than ``max_ratio`` in a step) leaves the batch and is solved by its own full
-    Newton from ``initial.u`` (``solve_static(..., u0=initial.u)``, the forward's solve of a
-    candidate). Measured on ``ca220-small`` (as-built incumbent, 0.2 mm columns): the
+    :func:`fem.newton.newton_solve` with ``first``). A candidate whose residual stops
+    contracting (by less than ``max_ratio`` in a step) leaves the batch and is solved by its own
+    full Newton from ``initial.u`` (``solve_static(..., u0=initial.u)``, the forward's solve of
+    a candidate). Measured on ``ca220-small`` (as-built incumbent, 0.2 mm columns): the
     incumbent's tangent does not contract well enough for either kind of column: the
     messenger / steady-arm columns go 200 N -> 0.5 N -> 1.7e-4 N and stall there (their own
     full Newton: 200 -> 0.5 -> 1.4e-8 N, 2 iterations); the dropper columns' first step

@@ -9,7 +9,7 @@ import pytest
 from mpi4py import MPI
 
 from fem import static as st
-from fem.newton import FactorisedJacobian, modified_newton_solve
+from fem.newton import FactorisedJacobian, newton_solve
 from fem.static import solve_static, zero_deviations
 
 TIGHT = 1e-8  # N: Newton tolerance (its rounding floor here) far below the 1e-9 m comparison
@@ -104,11 +104,11 @@ def test_modified_newton_refactorises_only_when_it_stops_contracting():
 
     comm = MPI.COMM_SELF
     exact = FactorisedJacobian(jacobian(np.array([2.0])), comm)  # the tangent at the root
-    x, rep = modified_newton_solve(residual, jacobian, np.array([2.1]), comm, exact, atol=1e-12)
+    x, rep = newton_solve(residual, jacobian, np.array([2.1]), comm, first=exact, atol=1e-12)
     assert x[0] == pytest.approx(2.0, abs=1e-12)
     assert rep.factorisations == 0 and rep.iterations >= 3  # linear rate, one factorisation
     poor = FactorisedJacobian(jacobian(np.array([0.5])), comm)  # 16x too soft
-    x, rep = modified_newton_solve(
-        residual, jacobian, np.array([0.5]), comm, poor, atol=1e-12, max_step=100.0
+    x, rep = newton_solve(
+        residual, jacobian, np.array([0.5]), comm, first=poor, atol=1e-12, max_step=100.0
     )
     assert x[0] == pytest.approx(2.0, abs=1e-12) and rep.factorisations >= 1

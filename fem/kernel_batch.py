@@ -194,9 +194,9 @@ def steady_arm_range(arms, x, window):
 
 
 @njit(cache=True)
-def _wires_of(w, z_static, slope_static):
+def _wires_of(w, uz_static, beta_static):
     return kd.ContactWires(
-        w.wire_start, w.node_x, w.node_h, w.zref, z_static, slope_static, w.row_uz,
+        w.wire_start, w.node_x, w.node_h, w.zref, uz_static, beta_static, w.row_uz,
         w.row_beta, w.shapes, w.rf_ptr, w.rf_neighbour, w.rf_block,
     )  # fmt: skip
 
@@ -273,7 +273,7 @@ def batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work
         hi_u = 0
         for c in range(nk):
             locate_contact(
-                _wires_of(wires, per.z_static[c], per.slope_static[c]), x,
+                _wires_of(wires, per.uz_static[c], per.beta_static[c]), x,
                 _point_of(point, per.point_z[c]),
             )  # fmt: skip
             drop_c = _droppers_of(

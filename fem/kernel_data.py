@@ -73,7 +73,7 @@ class ContactWires(NamedTuple):
 
     wire_start (3,): offsets of wire A and wire B in the node arrays. Per node:
     node_x (m, increasing per wire), node_h (m, element length to the next node),
-    zref (m, reference height, linear along an element), z_static (m) and slope_static (-)
+    zref (m, reference height, linear along an element), uz_static (m) and beta_static (-)
     (static uz and beta, Hermite-interpolated), row_uz and row_beta (row in ``shapes`` of the
     node's uz and beta, -1 if fixed). shapes (n_rows, n): mass-normalised shape rows
     (1/sqrt(kg)). rf_ptr, rf_neighbour, rf_block: banded residual flexibility of the
@@ -84,8 +84,8 @@ class ContactWires(NamedTuple):
     node_x: np.ndarray
     node_h: np.ndarray
     zref: np.ndarray
-    z_static: np.ndarray
-    slope_static: np.ndarray
+    uz_static: np.ndarray
+    beta_static: np.ndarray
     row_uz: np.ndarray
     row_beta: np.ndarray
     shapes: np.ndarray
@@ -234,13 +234,13 @@ class Update(NamedTuple):
 
 
 class BatchStatic(NamedTuple):
-    """Each candidate's static arrays (row c = candidate c): z_static, slope_static (K, nodes)
+    """Each candidate's static arrays (row c = candidate c): uz_static, beta_static (K, nodes)
     static uz (m) and beta (-) at the wire nodes; point_z (K, 2) scratch, the static height at
     the contact point (m); elongation_static, force_off, slack_static (K, n_d) as in
     :class:`Droppers`; h_ref (K,) head height at z = 0 (m)."""
 
-    z_static: np.ndarray
-    slope_static: np.ndarray
+    uz_static: np.ndarray
+    beta_static: np.ndarray
     point_z: np.ndarray
     elongation_static: np.ndarray
     force_off: np.ndarray

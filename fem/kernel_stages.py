@@ -64,10 +64,10 @@ def locate_contact(wires, x, point):
         point.z_static[w] = (
             (1.0 - xi) * wires.zref[k]
             + xi * wires.zref[k + 1]
-            + N1 * wires.z_static[k]
-            + N2 * wires.slope_static[k]
-            + N3 * wires.z_static[k + 1]
-            + N4 * wires.slope_static[k + 1]
+            + N1 * wires.uz_static[k]
+            + N2 * wires.beta_static[k]
+            + N3 * wires.uz_static[k + 1]
+            + N4 * wires.beta_static[k + 1]
         )
         point.rows[4 * w + 0] = wires.row_uz[k]
         point.rows[4 * w + 1] = wires.row_beta[k]

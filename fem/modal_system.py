@@ -273,8 +273,8 @@ def modal_system(
         row_uz=row_uz,
         row_beta=row_beta,
         zref_node=geo.zref_node,
-        zs_node=geo.us_node,
-        bs_node=geo.bs_node,
+        uz_static=geo.uz_static,
+        beta_static=geo.beta_static,
         D=D,
         d_x=np.ascontiguousarray(d_x),
         kappa=np.ascontiguousarray(kappa),
@@ -313,8 +313,8 @@ def batch_member(shared: ModalSystem, model, static, slack: bool) -> tuple:
     else:
         e_s = np.zeros(0)
     arrays = dict(
-        zs_node=geo.us_node,
-        bs_node=geo.bs_node,
+        uz_static=geo.uz_static,
+        beta_static=geo.beta_static,
         e_s=np.ascontiguousarray(e_s),
         c_off=-shared.kappa * np.minimum(e_s, 0.0),
         act_static=(e_s < 0.0).astype(np.uint8),

@@ -102,7 +102,7 @@ class ModalSystem:
     node_x, node_h : wire node x (m, increasing per wire) and element length to the next node (m).
     row_uz, row_beta : Phi row of each node's uz and beta = dw/ds, -1 if constrained.
     zref_node : reference height (m) of each node; linear along an element (straight wire).
-    zs_node, bs_node : static displacement uz (m) and slope beta (-) at each node; the static
+    uz_static, beta_static : static displacement uz (m) and slope beta (-) at each node; the static
         height at x is the linear reference plus the Hermite interpolation of these.
     D : (n_d, n) dropper rows ``psi_d`` (1/sqrt(kg)), droppers sorted by ``d_x`` (C order).
     d_x, kappa, e_s : dropper x (m), ``(1-r) k_d`` (N/m), static elongation (m).
@@ -128,8 +128,8 @@ class ModalSystem:
     row_uz: np.ndarray
     row_beta: np.ndarray
     zref_node: np.ndarray
-    zs_node: np.ndarray
-    bs_node: np.ndarray
+    uz_static: np.ndarray
+    beta_static: np.ndarray
     D: np.ndarray
     d_x: np.ndarray
     kappa: np.ndarray
@@ -318,8 +318,8 @@ def _shared_tuples(
         node_x=sys.node_x,
         node_h=sys.node_h,
         zref=sys.zref_node,
-        z_static=sys.zs_node,
-        slope_static=sys.bs_node,
+        uz_static=sys.uz_static,
+        beta_static=sys.beta_static,
         row_uz=row_uz,
         row_beta=row_beta,
         shapes=shapes,
@@ -421,7 +421,7 @@ def run_modal(
 
 # the ModalSystem fields a candidate of a batch has of its own (the static state); every other
 # field is the basis's and the path's, shared by the batch
-CANDIDATE_FIELDS = ("zs_node", "bs_node", "e_s", "c_off", "act_static")
+CANDIDATE_FIELDS = ("uz_static", "beta_static", "e_s", "c_off", "act_static")
 # the shared traffic of the last run_modal_batch call (fem.kernel_data.BatchOutputs.stats)
 LAST_BATCH_STATS = np.zeros(5, dtype=np.int64)
 _SHARED_ARRAYS = ("omega2", "cdamp", "Phi", "D", "kappa", "d_x", "node_x", "row_uz", "sa_row")
@@ -493,8 +493,8 @@ def run_modal_batch(
         return np.ascontiguousarray(np.stack([getattr(o, name) for o in src]))
 
     per = kd.BatchStatic(
-        z_static=stack("zs_node", systems),
-        slope_static=stack("bs_node", systems),
+        uz_static=stack("uz_static", systems),
+        beta_static=stack("beta_static", systems),
         point_z=np.zeros((k, 2)),
         elongation_static=stack("e_s", systems).reshape(k, nd),
         force_off=stack("c_off", systems).reshape(k, nd),

@@ -24,7 +24,7 @@ class PathGeometry:
     wire_start : (3,) offsets of wire A and wire B in the node arrays.
     node_x, node_h, zref_node : node x (m), element length to the next node (m), reference z (m).
     dof_uz, dof_beta : global DOF of uz / beta per node (-1 fixed).
-    us_node, bs_node : static uz (m) and beta (-) per node.
+    uz_static, beta_static : static uz (m) and beta (-) per node.
     d_order : dropper ids (mesh order) sorted by x; the arrays below are in this order.
     d_x, d_dof_c, d_dof_m, d_n : x (m), contact/messenger end translation DOFs (n_d, 3),
         static unit vector messenger -> contact end.
@@ -38,8 +38,8 @@ class PathGeometry:
     zref_node: np.ndarray
     dof_uz: np.ndarray
     dof_beta: np.ndarray
-    us_node: np.ndarray
-    bs_node: np.ndarray
+    uz_static: np.ndarray
+    beta_static: np.ndarray
     d_order: np.ndarray
     d_x: np.ndarray
     d_dof_c: np.ndarray
@@ -67,8 +67,8 @@ class PathGeometry:
         arithmetic (:func:`fem.model.hermite_height`) on this wire's node arrays."""
         lo, hi = self.wire_start[w], self.wire_start[w + 1]
         return hermite_height(
-            self.node_x[lo:hi], self.node_h[lo:hi], self.zref_node[lo:hi], self.us_node[lo:hi],
-            self.bs_node[lo:hi], x,
+            self.node_x[lo:hi], self.node_h[lo:hi], self.zref_node[lo:hi], self.uz_static[lo:hi],
+            self.beta_static[lo:hi], x,
         )  # fmt: skip
 
     def hermite_dofs(self, w: int, x: float) -> tuple[np.ndarray, np.ndarray]:
@@ -108,8 +108,8 @@ def path_geometry(model, static) -> PathGeometry:
         zref_node=np.concatenate(zr),
         dof_uz=np.concatenate(duz).astype(np.int64),
         dof_beta=np.concatenate(dbe).astype(np.int64),
-        us_node=np.concatenate(us),
-        bs_node=np.concatenate(bs),
+        uz_static=np.concatenate(us),
+        beta_static=np.concatenate(bs),
         d_order=d_order,
         d_x=np.asarray(mesh.dropper_x, dtype=float)[d_order],
         d_dof_c=model.dof[dr[:, 1], :3].astype(np.int64),

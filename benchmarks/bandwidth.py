@@ -94,6 +94,7 @@ def bytes_per_step(n: int, row: int, monitored: float, arms: float, per_element:
 def time_loop_us(n_modes: int, float32_rows: bool, repeat: int) -> float:
     """Best wall time per step (us) of ``fem.dynamics.simulate``'s time loop on ca220."""
     import os
+    from dataclasses import replace
 
     from mpi4py import MPI
 
@@ -101,6 +102,7 @@ def time_loop_us(n_modes: int, float32_rows: bool, repeat: int) -> float:
     from fem.dynamics import simulate
     from fem.modal_basis import compute_modal_basis
     from fem.model import discretize
+    from fem.run_settings import RunSettings
     from fem.static import form_find, solve_static
 
     comm = MPI.COMM_SELF
@@ -109,11 +111,12 @@ def time_loop_us(n_modes: int, float32_rows: bool, repeat: int) -> float:
     static = solve_static(model, form_find(model, comm), None, comm)
     cache = os.environ.get("CATENARY_CACHE_DIR", os.path.expanduser("~/.cache/catenary"))
     basis = compute_modal_basis(model, static, comm, n_modes=n_modes, cache_dir=cache)
-    kw = dict(static_correction=False, float32_rows=float32_rows)
-    simulate(model, static, basis, x_end=float(case.mast_x[3]), **kw)  # JIT, float32 rows
+    settings = RunSettings(static_correction=False, float32_rows=float32_rows)
+    warm_up = replace(settings, x_end=float(case.mast_x[3]))
+    simulate(model, static, basis, warm_up)  # JIT, float32 rows
     best = np.inf
     for _ in range(repeat):
-        ds = simulate(model, static, basis, **kw)
+        ds = simulate(model, static, basis, settings)
         best = min(best, ds.attrs["wall_time_s"] / (ds.time.size - 1))
         print(f"  time loop: {1e6 * ds.attrs['wall_time_s'] / (ds.time.size - 1):.1f} us/step")
     return 1e6 * best

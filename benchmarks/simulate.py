@@ -19,6 +19,7 @@ import resource
 import sys
 import time
 import types
+from dataclasses import replace
 
 import numpy as np
 from mpi4py import MPI
@@ -26,6 +27,7 @@ from mpi4py import MPI
 from fem.case import load_case
 from fem.dynamics import simulate
 from fem.model import discretize
+from fem.run_settings import RunSettings
 from fem.static import form_find, solve_static
 
 
@@ -84,9 +86,9 @@ def main() -> None:
             basis = synthetic_basis(model, n)
             kind = "SYNTHETIC"
         # static correction only with real shapes (synthetic ones have no physical K^-1 split)
-        kw = dict(static_correction=args.real, float32_rows=not args.float64)
-        simulate(model, static, basis, x_end=float(case.mast_x[3]), **kw)  # JIT warm-up
-        ds = simulate(model, static, basis, **kw)
+        settings = RunSettings(static_correction=args.real, float32_rows=not args.float64)
+        simulate(model, static, basis, replace(settings, x_end=float(case.mast_x[3])))  # JIT
+        ds = simulate(model, static, basis, settings)
         n_steps = ds.time.size - 1
         wall, simt = ds.attrs["wall_time_s"], ds.attrs["simulated_time_s"]
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

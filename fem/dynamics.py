@@ -31,35 +31,25 @@ from fem.newmark_kernel import (
 )
 from fem.path_geometry import wire_static_at
 from fem.restart import RESTART_REVISION, follow_static_change, initial_contact
+from fem.run_settings import RunSettings
 from fem.signal import STAT_NAMES, contact_statistics, lowpass
 from fem.time_grid import time_grid
 
 __all__ = ["PANTO_DOFS", "RESTART_REVISION", "simulate", "simulate_batch"]
 
 PANTO_DOFS = ["head", "upper_frame", "lower_frame"]
+DEFAULT_SETTINGS = RunSettings()  # the case's run
 
 
 def simulate(
     model,
     static,
     basis,
+    settings: RunSettings = DEFAULT_SETTINGS,
     *,
-    speed_kmh: float | None = None,
-    n_modes: int | None = None,
-    time_step: float | None = None,
-    x_start: float | None = None,
-    x_end: float | None = None,
-    slack: bool = True,
     state: DynamicState | xr.Dataset | None = None,
     save_state_at: float | None = None,
     history: xr.Dataset | None = None,
-    window_behind: float = 20.0,
-    window_ahead: float = 20.0,
-    window_steady_arm: float = 60.0,
-    static_correction: bool = True,
-    residual_band: float = 5.0,
-    dropper_correction: bool = False,
-    float32_rows: bool = True,
     basis_static=None,
 ) -> xr.Dataset:
     """Run the pantograph along the catenary and return contact force, uplift and statistics.
@@ -68,35 +58,17 @@ def simulate(
     ----------
     model, static, basis : ``fem.model.Model``, ``fem.static.StaticState``, ``ModalBasis``
         (``frequency_hz``, ``dof``, ``shapes``); the basis may be of the nominal geometry.
-    speed_kmh : km/h (case default). n_modes : lowest modes used (all). time_step : s (case).
-    x_start : m, contact start (case ``contact_start_mast``). x_end : m, end of the run
-        (default: 5 m past the last analysis mast, for the filter's edge).
-    slack : model dropper slack (False: linear droppers).
+    settings : speed, modes, time grid, slack, windows and corrections
+        (:class:`fem.run_settings.RunSettings`; default: the case's run).
     state : restart from this :class:`DynamicState` (or a result holding ``state_*``); the run
         continues on the same time grid, so with the same static it reproduces the
         uninterrupted run exactly.
     save_state_at : m, save the state at the first step at or past this x (``state_*`` vars).
     history : the result of the run ``state`` came from; its samples up to the restart are
         prepended so filtering and statistics cover the whole run.
-    window_behind, window_ahead : m, dropper monitoring window (see ``fem.newmark_kernel``).
-    window_steady_arm : m, steady arms within this distance have their uplift computed.
-    static_correction : add the quasi-static residual flexibility of the truncated modes to
-        the contact law (mode-acceleration correction; ``fem.residual_flexibility``).
-        False: plain modal truncation.
     basis_static : the static state the basis was extracted about (default ``static``): its
         K defines the residual flexibility (factorised once when many geometries share one
         basis) and its dropper directions and stiffnesses are what slack removes.
-    residual_band : m, band of the stored residual flexibility (>= 2 element lengths): the
-        contact-contact result does not depend on it; dropper-contact couplings farther
-        than this are dropped.
-    dropper_correction : with ``static_correction``, also the slack droppers' residual
-        flexibility (with each other, full; with the contact points, within the band).
-        Off by default: measured not to help (see tests/test_dynamics.py).
-    float32_rows : the kernel reads shape and dropper rows in float32 (default: half the
-        memory traffic per step; modal states and all sums stay float64; it changes the
-        filtered force by ~1e-5 N, ``tests/test_dynamics.py``). False: float64 rows, the exact
-        modal algebra (verification). A restart must use the same setting to reproduce a run
-        bit for bit.
 
     Returns
     -------
@@ -104,49 +76,19 @@ def simulate(
     ``fem.dynamics`` and the ``units``/``long_name`` attributes).
     """
     return _simulate(
-        model,
-        [static],
-        basis,
-        speed_kmh=speed_kmh,
-        n_modes=n_modes,
-        time_step=time_step,
-        x_start=x_start,
-        x_end=x_end,
-        slack=slack,
-        state=state,
-        save_state_at=save_state_at,
-        history=history,
-        window_behind=window_behind,
-        window_ahead=window_ahead,
-        window_steady_arm=window_steady_arm,
-        static_correction=static_correction,
-        residual_band=residual_band,
-        dropper_correction=dropper_correction,
-        float32_rows=float32_rows,
-        basis_static=basis_static,
-    )[0]
+        model, [static], basis, settings, batched=False, state=state,
+        save_state_at=save_state_at, history=history, basis_static=basis_static,
+    )[0]  # fmt: skip
 
 
 def simulate_batch(
     model,
     statics: list,
     basis,
+    settings: RunSettings = DEFAULT_SETTINGS,
     *,
-    speed_kmh: float | None = None,
-    n_modes: int | None = None,
-    time_step: float | None = None,
-    x_start: float | None = None,
-    x_end: float | None = None,
-    slack: bool = True,
     state: DynamicState | xr.Dataset | None = None,
     history: xr.Dataset | None = None,
-    window_behind: float = 20.0,
-    window_ahead: float = 20.0,
-    window_steady_arm: float = 60.0,
-    static_correction: bool = True,
-    residual_band: float = 5.0,
-    dropper_correction: bool = False,
-    float32_rows: bool = True,
     basis_static=None,
 ) -> list[xr.Dataset]:
     """:func:`simulate` for K static states on one basis, advanced together in one batched
@@ -157,65 +99,36 @@ def simulate_batch(
     whose kernel reduces over the modes in another order).
 
     The candidates share the basis, ``basis_static`` (required unless K = 1: the dropper rows
-    and the residual flexibility must be the batch's), the time grid and the restart
-    ``state`` (each carried over to its own static state); no ``save_state_at``.
+    and the residual flexibility must be the batch's), the settings, the time grid and the
+    restart ``state`` (each carried over to its own static state); no ``save_state_at``.
     ``wall_time_s`` of each result is the batch's time loop divided by K (s).
     """
     if len(statics) > 1 and basis_static is None:
         raise UserError("simulate_batch: basis_static: needed for a batch of static states")
     return _simulate(
-        model,
-        list(statics),
-        basis,
-        batched=True,
-        save_state_at=None,
-        speed_kmh=speed_kmh,
-        n_modes=n_modes,
-        time_step=time_step,
-        x_start=x_start,
-        x_end=x_end,
-        slack=slack,
-        state=state,
-        history=history,
-        window_behind=window_behind,
-        window_ahead=window_ahead,
-        window_steady_arm=window_steady_arm,
-        static_correction=static_correction,
-        residual_band=residual_band,
-        dropper_correction=dropper_correction,
-        float32_rows=float32_rows,
-        basis_static=basis_static,
-    )
+        model, list(statics), basis, settings, batched=True, state=state, save_state_at=None,
+        history=history, basis_static=basis_static,
+    )  # fmt: skip
 
 
 def _simulate(
     model,
     statics: list,
     basis,
+    settings: RunSettings,
     *,
-    batched: bool = False,
-    speed_kmh: float | None = None,
-    n_modes: int | None = None,
-    time_step: float | None = None,
-    x_start: float | None = None,
-    x_end: float | None = None,
-    slack: bool = True,
-    state: DynamicState | xr.Dataset | None = None,
-    save_state_at: float | None = None,
-    history: xr.Dataset | None = None,
-    window_behind: float = 20.0,
-    window_ahead: float = 20.0,
-    window_steady_arm: float = 60.0,
-    static_correction: bool = True,
-    residual_band: float = 5.0,
-    dropper_correction: bool = False,
-    float32_rows: bool = True,
-    basis_static=None,
+    batched: bool,
+    state: DynamicState | xr.Dataset | None,
+    save_state_at: float | None,
+    history: xr.Dataset | None,
+    basis_static,
 ) -> list[xr.Dataset]:
+    rs = settings
+    x_start, x_end = rs.x_start, rs.x_end
     case = model.case
     sim = case.simulation
     mast_x = case.mast_x
-    dt = float(sim.time_step if time_step is None else time_step)
+    dt = float(sim.time_step if rs.time_step is None else rs.time_step)
     if not 0.0 < dt < 0.1:
         raise UserError(f"simulate: time_step: must be in (0, 0.1) s, got {dt}")
     f_cut = sim.filter_cutoff_hz
@@ -225,7 +138,7 @@ def _simulate(
             f"{1 / (20 * f_cut):.3g} s)",
             stacklevel=2,
         )
-    v_kmh = float(sim.speed_kmh if speed_kmh is None else speed_kmh)
+    v_kmh = float(sim.speed_kmh if rs.speed_kmh is None else rs.speed_kmh)
     if not 0.0 < v_kmh <= 500.0:
         raise UserError(f"simulate: speed_kmh: must be in (0, 500] km/h, got {v_kmh}")
     v = v_kmh / 3.6
@@ -240,16 +153,16 @@ def _simulate(
                 model,
                 static,
                 basis,
-                n_modes,
-                slack,
-                static_correction=static_correction,
-                residual_band=residual_band,
-                dropper_correction=dropper_correction,
+                rs.n_modes,
+                rs.slack,
+                static_correction=rs.static_correction,
+                residual_band=rs.residual_band,
+                dropper_correction=rs.dropper_correction,
                 basis_static=basis_static,
-                float32_rows=float32_rows,
+                float32_rows=rs.float32_rows,
             )
         else:  # a batch member: the first system with this static state's arrays
-            sys, geo = batch_member(cands[0][0], model, static, slack)
+            sys, geo = batch_member(cands[0][0], model, static, rs.slack)
         xw0 = max(geo.node_x[0], geo.node_x[geo.wire_start[1]])
         xw1 = min(geo.node_x[geo.wire_start[1] - 1], geo.node_x[-1])
         a0, a1 = sim.analysis_masts
@@ -302,10 +215,10 @@ def _simulate(
     if n_run <= 0:
         raise UserError(f"simulate: x_end: {xe:g} m is not past the restart point {state.x:g} m")
     windows = dict(
-        window_behind=window_behind,
-        window_ahead=window_ahead,
-        window_sa=window_steady_arm,
-        float32_rows=bool(float32_rows),
+        window_behind=rs.window_behind,
+        window_ahead=rs.window_ahead,
+        window_sa=rs.window_steady_arm,
+        float32_rows=bool(rs.float32_rows),
     )
     t0 = time.perf_counter()
     if not batched:
@@ -354,7 +267,7 @@ def _simulate(
         for j in range(len(geo.sa_x)):
             UP[:, geo.sa_mast[j] - 1, geo.sa_wire[j] - 1] = SA[:, j]
         counts = np.zeros(len(model.mesh.dropper_x), dtype=np.int64)
-        if slack and len(geo.d_x):
+        if rs.slack and len(geo.d_x):
             counts[geo.d_order] = slack_count
         ds = _build_dataset(model, steps, dt, xs, v, F, Z, WZ, UP, NS, counts, masts)
         if history is not None:
@@ -377,13 +290,15 @@ def _simulate(
             restart_x_m=float(state.x) if first is None else float("nan"),
             h_ref_m=float(state.h_ref),
             active_set_failures=int(n_fail),
-            window_behind_m=window_behind,
-            window_ahead_m=window_ahead,
-            slack=int(bool(slack)),
-            static_correction=int(bool(static_correction)),
-            dropper_correction=int(bool(static_correction and dropper_correction and slack)),
-            residual_band_m=float(residual_band),
-            float32_rows=int(bool(float32_rows)),
+            window_behind_m=rs.window_behind,
+            window_ahead_m=rs.window_ahead,
+            slack=int(bool(rs.slack)),
+            static_correction=int(bool(rs.static_correction)),
+            dropper_correction=int(
+                bool(rs.static_correction and rs.dropper_correction and rs.slack)
+            ),
+            residual_band_m=float(rs.residual_band),
+            float32_rows=int(bool(rs.float32_rows)),
             basis_fingerprint=str(getattr(basis, "fingerprint", "")),
         )
         if saved is not None:

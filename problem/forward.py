@@ -128,13 +128,15 @@ class CatenaryForward:
         its state are used.
         """
         from fem.dynamics import simulate
+        from fem.run_settings import RunSettings
 
         s = self.setup
-        kw = {"n_modes": s.n_modes, "basis_static": s.nominal}
-        if float64:  # the exact modal algebra (Jacobian columns of Gauss-Newton)
-            kw["float32_rows"] = False
-        if speed_kmh is not None:
-            kw["speed_kmh"] = float(speed_kmh)
+        settings = RunSettings(
+            speed_kmh=None if speed_kmh is None else float(speed_kmh),
+            n_modes=s.n_modes,
+            x_end=x_end,
+            float32_rows=not float64,  # float64: the exact modal algebra (GN's Jacobian columns)
+        )
         x_start = time_grid(s.case).x_start
         static = self.static_state(theta_full) if static is None else static
         if (
@@ -143,16 +145,20 @@ class CatenaryForward:
             or incumbent_full is None
             or restart_x <= x_start + 1.0
         ):
-            return simulate(s.model, static, s.basis, x_end=x_end, **kw)
-        base = self._incumbent_run(incumbent_full, restart_x, float64, speed_kmh, kw)
+            return simulate(s.model, static, s.basis, settings, basis_static=s.nominal)
+        base = self._incumbent_run(incumbent_full, restart_x, float64, speed_kmh, settings)
         self.n_restarts += 1
-        return simulate(s.model, static, s.basis, state=base, history=base, x_end=x_end, **kw)
+        return simulate(s.model, static, s.basis, settings, state=base, history=base,
+                        basis_static=s.nominal)  # fmt: skip
 
     def _incumbent_run(
-        self, incumbent_full: np.ndarray, restart_x: float, float64: bool, speed_kmh, kw: dict
+        self, incumbent_full: np.ndarray, restart_x: float, float64: bool, speed_kmh, settings
     ) -> xr.Dataset:
         """The incumbent's run to :data:`BASE_TAIL_M` past ``restart_x`` with its state saved
-        there (made once per incumbent, restart and speed, and cached)."""
+        there (made once per incumbent, restart and speed, and cached; ``settings``: the
+        candidate's, whose ``x_end`` it replaces)."""
+        from dataclasses import replace
+
         from fem.dynamics import simulate
 
         s = self.setup
@@ -161,8 +167,9 @@ class CatenaryForward:
         if base is None:  # the incumbent's run up to just past the restart: its history
             inc_static = self.static_state(incumbent_full)  # from the design
             tail = restart_x + BASE_TAIL_M
-            base = simulate(s.model, inc_static, s.basis, save_state_at=restart_x,
-                            x_end=tail if tail < self.x_grid[-1] else None, **kw)  # fmt: skip
+            own = replace(settings, x_end=tail if tail < self.x_grid[-1] else None)
+            base = simulate(s.model, inc_static, s.basis, own, save_state_at=restart_x,
+                            basis_static=s.nominal)  # fmt: skip
             self._cache[key] = base
             while len(self._cache) > self._cache_size:
                 self._cache.popitem(last=False)
@@ -205,6 +212,7 @@ class CatenaryForward:
     def _columns(self, reqs: list[EvalRequest]) -> list[ForwardResult]:
         """Jacobian columns sharing incumbent, restart and stop: one batched loop per speed."""
         from fem.dynamics import simulate_batch
+        from fem.run_settings import RunSettings
 
         t0 = time.perf_counter()
         s = self.setup
@@ -223,12 +231,12 @@ class CatenaryForward:
         sim_wall = 0.0
         for v in self.speeds_kmh:
             at_case = force_key(v, case_kmh) == "force"
-            kw = {"n_modes": s.n_modes, "basis_static": s.nominal, "float32_rows": False}
-            if not at_case:
-                kw["speed_kmh"] = float(v)
-            base = self._incumbent_run(inc, reqs[0].restart_x, True, None if at_case else v, kw)
-            runs = simulate_batch(s.model, statics, s.basis, state=base, history=base,
-                                  x_end=x_end, **kw)  # fmt: skip
+            settings = RunSettings(speed_kmh=None if at_case else float(v), n_modes=s.n_modes,
+                                   x_end=x_end, float32_rows=False)  # fmt: skip
+            base = self._incumbent_run(inc, reqs[0].restart_x, True, None if at_case else v,
+                                       settings)  # fmt: skip
+            runs = simulate_batch(s.model, statics, s.basis, settings, state=base, history=base,
+                                  basis_static=s.nominal)  # fmt: skip
             self.n_simulations += len(reqs)
             self.n_restarts += len(reqs)
             sim_wall += sum(float(ds.attrs.get("wall_time_s", 0.0)) for ds in runs)

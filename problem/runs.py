@@ -16,6 +16,7 @@ from common.errors import UserError
 from common.version import software_version
 from fem.case import case_values
 from fem.dynamics import simulate
+from fem.run_settings import RunSettings
 from fem.signal import lowpass
 from problem.parameters import DROPPER_DRAWS, as_built_reference
 from problem.record_header import geometry_fingerprint
@@ -70,10 +71,8 @@ def simulate_geometry(
     static = setup.static_state(theta_full, comm)
     if comm.Get_rank() != 0:
         return None
-    ds = simulate(
-        setup.model, static, setup.basis, speed_kmh=speed_kmh, n_modes=setup.n_modes,
-        basis_static=setup.nominal,
-    )  # fmt: skip
+    settings = RunSettings(speed_kmh=speed_kmh, n_modes=setup.n_modes)
+    ds = simulate(setup.model, static, setup.basis, settings, basis_static=setup.nominal)
     if speed_kmh is not None:
         ds.attrs["speed_kmh"] = float(speed_kmh)
     return _label(ds, setup)

@@ -335,9 +335,11 @@ def run_geometries(
     (``fem.dynamics.simulate``), whose set-up is computed once per model and dominated the
     cost of a variant on the loaded machine (minutes per variant)."""
     from fem.dynamics import simulate
+    from fem.run_settings import RunSettings
     from fem.static import solve_static
 
     rows = []
+    settings = RunSettings(speed_kmh=speed_kmh, static_correction=static_correction)
     geometries = [("designed", 0, None)] + [(d, s, d) for d in DRAWS for s in range(1, seeds + 1)]
     for label, seed, draw in geometries:
         if draw is None:
@@ -345,10 +347,7 @@ def run_geometries(
         else:
             dev = as_built_deviations(setup.case, seed, draw)
             static = solve_static(setup.model, setup.design, dev, comm)
-        ds = simulate(
-            setup.model, static, setup.basis, speed_kmh=speed_kmh, basis_static=setup.nominal,
-            static_correction=static_correction,
-        )  # fmt: skip
+        ds = simulate(setup.model, static, setup.basis, settings, basis_static=setup.nominal)
         row = {"geometry": label, "seed": seed}
         for var, short, scale in STATS:
             row[short] = scale * float(ds[var])

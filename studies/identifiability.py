@@ -95,12 +95,12 @@ class Probe:
         if self.slack:
             return self.forward.run(theta_full)
         from fem.dynamics import simulate
+        from fem.run_settings import RunSettings
 
         s = self.setup
         static = self.forward.static_state(theta_full)
-        return simulate(
-            s.model, static, s.basis, n_modes=s.n_modes, basis_static=s.nominal, slack=False
-        )
+        settings = RunSettings(n_modes=s.n_modes, slack=False)
+        return simulate(s.model, static, s.basis, settings, basis_static=s.nominal)
 
     def forces(self, theta_full: np.ndarray):
         from fem.signal import lowpass

@@ -10,12 +10,13 @@ import pytest
 from mpi4py import MPI
 
 from fem.dynamics import simulate, simulate_batch
+from fem.run_settings import RunSettings
 from fem.static import solve_static, zero_deviations
 from tests.support.dense_small import dense_small
 
 X_END = 112.0  # m: from mast 2 into span 3, past mast 3 (95 m)
 RESTART = 80.0  # m: 20 m before span 3's droppers (from 99.5 m)
-KW = dict(float32_rows=False, x_end=X_END)
+SETTINGS = RunSettings(float32_rows=False, x_end=X_END)
 
 
 @pytest.fixture(scope="module")
@@ -30,15 +31,15 @@ def batch():
     for dev in (0.0002, -0.02, 0.03, alternating):
         d = dataclasses.replace(zero_deviations(m), dropper=np.where(span3, dev, 0.0))
         statics.append(solve_static(m, small.design, d, MPI.COMM_SELF))
-    base = simulate(m, small.static, small.basis, save_state_at=RESTART, **KW)
-    kw = dict(KW, state=base, history=base, basis_static=small.static)
-    singles = [simulate(m, s, small.basis, **kw) for s in statics]
+    base = simulate(m, small.static, small.basis, SETTINGS, save_state_at=RESTART)
+    kw = dict(state=base, history=base, basis_static=small.static)
+    singles = [simulate(m, s, small.basis, SETTINGS, **kw) for s in statics]
     return small, statics, base, kw, singles
 
 
 def _run(batch, order):
     small, statics, _base, kw, _singles = batch
-    return simulate_batch(small.model, [statics[i] for i in order], small.basis, **kw)
+    return simulate_batch(small.model, [statics[i] for i in order], small.basis, SETTINGS, **kw)
 
 
 def test_each_candidate_equals_its_single_run(batch):
@@ -96,8 +97,8 @@ def test_a_batch_of_one_runs_the_batched_loop(batch):
     """K = 1 is the batched loop (the same bits as in any batch), equal to the single run to
     rounding."""
     small, statics, _base, kw, singles = batch
-    one = simulate_batch(small.model, [statics[2]], small.basis, **kw)[0]
-    three = simulate_batch(small.model, statics[:3], small.basis, **kw)[2]
+    one = simulate_batch(small.model, [statics[2]], small.basis, SETTINGS, **kw)[0]
+    three = simulate_batch(small.model, statics[:3], small.basis, SETTINGS, **kw)[2]
     for k in ("contact_force_filtered", "wire_height_at_contact", "dropper_slack_count"):
         np.testing.assert_array_equal(one[k].values, three[k].values)
     df = np.abs(one.contact_force_filtered.values - singles[2].contact_force_filtered.values)
@@ -139,15 +140,15 @@ def test_a_batch_needs_the_basis_state(batch):
 
     small, statics, base, _kw, _singles = batch
     with pytest.raises(UserError, match="basis_static"):
-        simulate_batch(small.model, statics[:2], small.basis, state=base, **KW)
+        simulate_batch(small.model, statics[:2], small.basis, SETTINGS, state=base)
 
 
 def test_float32_rows_batch_equals_single_runs(batch):
     small, statics, base, kw, _singles = batch
-    kw32 = dict(kw, float32_rows=True)
-    runs = simulate_batch(small.model, statics[1:3], small.basis, **kw32)
+    f32 = dataclasses.replace(SETTINGS, float32_rows=True)
+    runs = simulate_batch(small.model, statics[1:3], small.basis, f32, **kw)
     for s, run in zip(statics[1:3], runs, strict=True):
-        single = simulate(small.model, s, small.basis, **kw32)
+        single = simulate(small.model, s, small.basis, f32, **kw)
         df = np.max(
             np.abs(run.contact_force_filtered.values - single.contact_force_filtered.values)
         )

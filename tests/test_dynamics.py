@@ -6,8 +6,8 @@ coarse 2 m mesh, 2151 DOFs), so the modal run must equal the reference run to ro
 
 from __future__ import annotations
 
-import dataclasses
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,10 +18,12 @@ from fem.dynamic_state import DynamicState
 from fem.dynamics import simulate
 from fem.errors import UserError
 from fem.reference_integrator import simulate_reference
+from fem.run_settings import RunSettings
 from fem.static import solve_static, zero_deviations
 from tests.support.dense_small import dense_small
 
 X_END = 112.0  # m: from mast 2 (40 m) into span 3, past mast 3 (95 m, start of the sector)
+RUN = RunSettings(x_end=X_END)
 
 
 @pytest.fixture(scope="module")
@@ -36,12 +38,13 @@ def reference(small):
 
 
 # windows wide enough to hold everything, shape rows in float64: the exact modal algebra
-WIDE = dict(window_behind=1e4, window_ahead=1e4, window_steady_arm=1e4, float32_rows=False)
+WIDE = RunSettings(window_behind=1e4, window_ahead=1e4, window_steady_arm=1e4, float32_rows=False)
+WIDE_X = replace(WIDE, x_end=X_END)
 
 
 @pytest.mark.slow
 def test_full_modal_basis_equals_direct_integration(small, reference):
-    ds = simulate(small.model, small.static, small.basis, x_end=X_END, **WIDE)
+    ds = simulate(small.model, small.static, small.basis, WIDE_X)
     assert ds.time.size == reference.time.size
     diff = np.abs(ds.contact_force.values - reference.contact_force.values)
     assert diff.max() < 1e-6  # N, same physics, same algebra up to rounding
@@ -58,7 +61,7 @@ def test_contact_law_holds_exactly_each_step(small):
     """Per wire and step: ``F_w = kc max(0, z_head - z_wire_w)`` with the head height
     ``h_ref + z_0`` and the wire height at the contact point after the step, on both wires
     (the touching one and the one that has lifted off)."""
-    ds = simulate(small.model, small.static, small.basis, x_end=X_END)
+    ds = simulate(small.model, small.static, small.basis, RUN)
     kc = small.case.pantograph.contact_stiffness
     F = ds.contact_force_wire.values
     head = ds.attrs["h_ref_m"] + ds.pantograph_displacement.values[:, 0]
@@ -74,7 +77,7 @@ def test_contact_law_holds_exactly_each_step(small):
 
 
 def test_mean_force_equals_static_uplift(small):
-    ds = simulate(small.model, small.static, small.basis, **WIDE)  # default: to mast 5 + 5 m
+    ds = simulate(small.model, small.static, small.basis, WIDE)  # default: to mast 5 + 5 m
     assert float(ds.mean_contact_force) == pytest.approx(
         small.case.pantograph.static_force, abs=2.0
     )
@@ -86,10 +89,10 @@ def test_mean_force_equals_static_uplift(small):
 
 
 def test_restart_reproduces_uninterrupted_run(small):
-    base = simulate(small.model, small.static, small.basis, x_end=X_END, save_state_at=80.0)
+    base = simulate(small.model, small.static, small.basis, RUN, save_state_at=80.0)
     st = DynamicState.from_dataset(base)
     assert st.x == pytest.approx(80.0, abs=0.03)
-    again = simulate(small.model, small.static, small.basis, x_end=X_END, state=st, history=base)
+    again = simulate(small.model, small.static, small.basis, RUN, state=st, history=base)
     assert again.time.size == base.time.size
     np.testing.assert_array_equal(again.contact_force.values, base.contact_force.values)
     np.testing.assert_array_equal(
@@ -105,7 +108,7 @@ def test_saved_state_carries_the_static_wire_height(small, tmp_path):
     from fem.modal_system import modal_system
     from fem.path_geometry import wire_static_at
 
-    base = simulate(small.model, small.static, small.basis, x_end=X_END, save_state_at=80.0)
+    base = simulate(small.model, small.static, small.basis, RUN, save_state_at=80.0)
     base.to_netcdf(tmp_path / "run.nc")
     with xr.open_dataset(tmp_path / "run.nc") as ds:
         st = DynamicState.from_dataset(ds.load())
@@ -127,9 +130,9 @@ def test_restart_with_geometry_changed_ahead(small):
     m = small.model
     dev = zero_deviations(m)
     ahead = np.asarray(m.mesh.dropper_span) == 3
-    dev = dataclasses.replace(dev, dropper=np.where(ahead, 0.02, 0.0))
+    dev = replace(dev, dropper=np.where(ahead, 0.02, 0.0))
     st2 = solve_static(m, small.design, dev, MPI.COMM_SELF)
-    full = simulate(m, st2, small.basis, x_end=X_END)
+    full = simulate(m, st2, small.basis, RUN)
     sel = full.x.values > 95.0
 
     def rms(a, b):
@@ -138,8 +141,8 @@ def test_restart_with_geometry_changed_ahead(small):
 
     errs = []
     for x_r in (45.0, 60.0, 80.0, 95.0):
-        base = simulate(m, small.static, small.basis, x_end=X_END, save_state_at=x_r)
-        rest = simulate(m, st2, small.basis, x_end=X_END, state=base, history=base)
+        base = simulate(m, small.static, small.basis, RUN, save_state_at=x_r)
+        rest = simulate(m, st2, small.basis, RUN, state=base, history=base)
         errs.append(rms(rest, full))
     change = rms(full, base)
     print(f"restart errors {np.round(errs, 4)} N rms vs effect of the change {change:.3f} N rms")
@@ -149,11 +152,11 @@ def test_restart_with_geometry_changed_ahead(small):
 
 
 def test_dropper_window_widening_changes_little(small):
-    wide = simulate(small.model, small.static, small.basis, x_end=X_END, **WIDE)
+    wide = simulate(small.model, small.static, small.basis, WIDE_X)
     res = {}
     for w in (5.0, 20.0):
-        ds = simulate(small.model, small.static, small.basis, x_end=X_END, window_behind=w,
-                      window_ahead=w)  # fmt: skip
+        run = replace(RUN, window_behind=w, window_ahead=w)
+        ds = simulate(small.model, small.static, small.basis, run)
         d = ds.contact_force_filtered.values - wide.contact_force_filtered.values
         res[w] = float(np.sqrt(np.mean(d**2)))
     print("window error (N rms, filtered):", res)
@@ -162,14 +165,14 @@ def test_dropper_window_widening_changes_little(small):
 
 
 def test_no_slack_differs_and_coarse_step_warns(small):
-    lin = simulate(small.model, small.static, small.basis, x_end=X_END, slack=False)
-    sl = simulate(small.model, small.static, small.basis, x_end=X_END)
+    lin = simulate(small.model, small.static, small.basis, replace(RUN, slack=False))
+    sl = simulate(small.model, small.static, small.basis, RUN)
     d = np.abs(lin.contact_force_filtered.values - sl.contact_force_filtered.values).max()
     assert d > 1.0
     assert int(lin.dropper_slack_count.sum()) == 0
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
-        simulate(small.model, small.static, small.basis, x_end=X_END, time_step=4e-3)
+        simulate(small.model, small.static, small.basis, replace(RUN, time_step=4e-3))
     assert any("coarse" in str(r.message) for r in rec)
 
 
@@ -189,8 +192,8 @@ def test_static_correction_converges_to_reference(small, reference):
     curve = {}
     for n in (400, 800, 1200, 1900):
         for sc in (False, True):
-            ds = simulate(small.model, small.static, small.basis, n_modes=n, x_end=X_END,
-                          static_correction=sc, **WIDE)  # fmt: skip
+            run = replace(WIDE_X, n_modes=n, static_correction=sc)
+            ds = simulate(small.model, small.static, small.basis, run)
             d = ds.contact_force_filtered.values[sel] - fr
             curve[n, sc] = float(np.sqrt(np.mean(d**2)))
     print("rms error (N) [modes, corrected]:", {k: round(v, 4) for k, v in curve.items()})
@@ -203,8 +206,8 @@ def test_static_correction_converges_to_reference(small, reference):
 
 def test_float32_rows_cost_is_small(small):
     """The default (shape rows in float32, states and sums in float64) against float64 rows."""
-    f32 = simulate(small.model, small.static, small.basis, x_end=X_END)
-    f64 = simulate(small.model, small.static, small.basis, x_end=X_END, float32_rows=False)
+    f32 = simulate(small.model, small.static, small.basis, RUN)
+    f64 = simulate(small.model, small.static, small.basis, replace(RUN, float32_rows=False))
     assert f32.attrs["float32_rows"] == 1 and f64.attrs["float32_rows"] == 0
     d = f32.contact_force_filtered.values - f64.contact_force_filtered.values
     print(f"float32 rows: max |dF_filtered| = {np.abs(d).max():.2e} N")
@@ -212,11 +215,11 @@ def test_float32_rows_cost_is_small(small):
 
 
 def test_static_correction_independent_of_band(small):
-    kw = dict(n_modes=800, x_end=X_END, float32_rows=False)
-    a = simulate(small.model, small.static, small.basis, residual_band=4.0, **kw)
-    b = simulate(small.model, small.static, small.basis, residual_band=9.0, **kw)
-    off = simulate(small.model, small.static, small.basis, static_correction=False, **kw)
+    run = replace(RUN, n_modes=800, float32_rows=False)
+    a = simulate(small.model, small.static, small.basis, replace(run, residual_band=4.0))
+    b = simulate(small.model, small.static, small.basis, replace(run, residual_band=9.0))
+    off = simulate(small.model, small.static, small.basis, replace(run, static_correction=False))
     np.testing.assert_allclose(a.contact_force.values, b.contact_force.values, atol=1e-8)
     assert np.abs(a.contact_force.values - off.contact_force.values).max() > 1.0
     with pytest.raises(UserError):
-        simulate(small.model, small.static, small.basis, residual_band=3.0, **kw)
+        simulate(small.model, small.static, small.basis, replace(run, residual_band=3.0))

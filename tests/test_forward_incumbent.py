@@ -59,6 +59,7 @@ def test_a_restart_from_the_short_incumbent_run_equals_one_from_the_whole_run(fe
     """The incumbent's run kept for restarts stops just past the restart point; a candidate
     restarted from it equals one restarted from the incumbent's whole run."""
     from fem.dynamics import simulate
+    from fem.run_settings import RunSettings
 
     fwd, n = _forward(fe_reference)
     inc = np.zeros(n)
@@ -68,10 +69,10 @@ def test_a_restart_from_the_short_incumbent_run_equals_one_from_the_whole_run(fe
     restart = float(x[0] + 0.3 * (x[-1] - x[0]))
     short = fwd(EvalRequest(cand, restart_x=restart, incumbent=inc))
     s = fwd.setup
-    kw = {"n_modes": s.n_modes, "basis_static": s.nominal}
-    whole_base = simulate(s.model, fwd.static_state(fwd.full_theta(inc)), s.basis,
-                          save_state_at=restart, **kw)  # fmt: skip
+    run = RunSettings(n_modes=s.n_modes)
+    whole_base = simulate(s.model, fwd.static_state(fwd.full_theta(inc)), s.basis, run,
+                          save_state_at=restart, basis_static=s.nominal)  # fmt: skip
     assert float(whole_base.x[-1]) > restart + 50.0
-    ds = simulate(s.model, fwd.static_state(fwd.full_theta(cand)), s.basis, state=whole_base,
-                  history=whole_base, **kw)  # fmt: skip
+    ds = simulate(s.model, fwd.static_state(fwd.full_theta(cand)), s.basis, run,
+                  state=whole_base, history=whole_base, basis_static=s.nominal)  # fmt: skip
     np.testing.assert_allclose(short.force, fwd.force(ds), rtol=0, atol=1e-9)

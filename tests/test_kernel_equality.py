@@ -32,6 +32,7 @@ import xarray as xr
 from fem.dynamic_state import DynamicState
 from fem.dynamics import simulate
 from fem.errors import UserError
+from fem.run_settings import RunSettings
 from tests.support.dense_small import RUNS, X_END, dense_small, run_outputs
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -86,8 +87,8 @@ def test_restart_file_from_before_the_split_continues_the_run(small, before):
     with xr.open_dataset(DATA / "restart_state_23be530.nc") as ds:
         state = DynamicState.from_dataset(ds.load())
     assert state.x == pytest.approx(80.0, abs=0.03)
-    rest = simulate(small.model, small.static, small.basis, x_end=X_END, state=state,
-                    float32_rows=False)  # fmt: skip
+    run = RunSettings(x_end=X_END, float32_rows=False)
+    rest = simulate(small.model, small.static, small.basis, run, state=state)
     full = before["f64/contact_force_wire"]
     np.testing.assert_allclose(rest.contact_force_wire.values, full[-rest.time.size :], atol=1e-12)
 

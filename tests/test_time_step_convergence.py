@@ -16,6 +16,7 @@ import pytest
 from scipy.optimize import least_squares
 
 from fem.dynamics import simulate
+from fem.run_settings import RunSettings
 from problem.setup import shared_setup
 from problem.spec import ForwardSpec
 
@@ -29,7 +30,7 @@ def test_filtered_contact_force_converges_at_second_order(tmp_path_factory):
     for dt in (2e-3, 1e-3, 5e-4, 2.5e-4):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # dt = 2e-3 s is flagged as coarse, on purpose
-            runs[dt] = simulate(s.model, s.nominal, s.basis, time_step=dt,
+            runs[dt] = simulate(s.model, s.nominal, s.basis, RunSettings(time_step=dt),
                                 basis_static=s.nominal)  # fmt: skip
     x = np.linspace(s.case.mast_x[2], s.case.mast_x[4], 3000)
 

@@ -35,9 +35,10 @@ def main() -> None:
         print(name, {k: v.shape for k, v in out.items()})
     np.savez_compressed(HERE / "kernel_before_split.npz", commit=np.array(commit), **arrays)
     from fem.dynamics import simulate
+    from fem.run_settings import RunSettings
 
-    base = simulate(small.model, small.static, small.basis, x_end=X_END, save_state_at=80.0,
-                    float32_rows=False)  # fmt: skip
+    run = RunSettings(x_end=X_END, float32_rows=False)
+    base = simulate(small.model, small.static, small.basis, run, save_state_at=80.0)
     state = base[[v for v in base.data_vars if v.startswith("state_")]]
     state.attrs = {k: v for k, v in base.attrs.items() if k.startswith("state_")}
     enc = {v: {"zlib": True} for v in state.data_vars}

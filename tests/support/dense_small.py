@@ -11,8 +11,9 @@ from mpi4py import MPI
 
 X_END = 112.0  # m: from mast 2 (40 m) into span 3, past mast 3 (95 m)
 
-# name -> simulate() keywords; every kernel path: float64/float32 rows, static correction with
-# and without the dropper residual flexibility, a run split by a saved state, slack off
+# name -> run_outputs() keywords (RunSettings fields, save_state_at); every kernel path:
+# float64/float32 rows, static correction with and without the dropper residual flexibility,
+# a run split by a saved state, slack off
 RUNS = {
     "f64": dict(float32_rows=False, save_state_at=80.0),
     "f32": dict(float32_rows=True),
@@ -54,9 +55,12 @@ def dense_small():
     return types.SimpleNamespace(case=case, model=model, design=design, static=static, basis=basis)
 
 
-def run_outputs(small, **kw) -> dict[str, np.ndarray]:
-    """The kernel's outputs of one ``simulate`` run to ``X_END`` (arrays by variable name)."""
+def run_outputs(small, save_state_at: float | None = None, **settings) -> dict[str, np.ndarray]:
+    """The kernel's outputs of one ``simulate`` run to ``X_END`` (arrays by variable name);
+    ``settings``: fields of :class:`fem.run_settings.RunSettings`."""
     from fem.dynamics import simulate
+    from fem.run_settings import RunSettings
 
-    ds = simulate(small.model, small.static, small.basis, x_end=X_END, **kw)
+    run = RunSettings(x_end=X_END, **settings)
+    ds = simulate(small.model, small.static, small.basis, run, save_state_at=save_state_at)
     return {k: np.asarray(ds[k].values) for k in OUTPUTS}

@@ -4,12 +4,16 @@ A :class:`DynamicState` is what ``fem.newmark_kernel.run_modal`` advances in pla
 ``fem.dynamics.simulate`` saves (``save_state_at``) and restarts from (``state=``). In a file it
 is the ``state_*`` variables and attributes written by :meth:`DynamicState.to_dataset`; that
 format is the one written since restarts exist (no version attribute), so older files load.
+
+The array fields of :class:`DynamicState` are the one list of a state's arrays: their file
+dimension, units and dtype are the fields' metadata, and :data:`ARRAY_FIELDS` (their order)
+makes the kernel's ``fem.kernel_data.StateArrays`` and ``BatchState``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -18,25 +22,15 @@ from fem.errors import UserError
 if TYPE_CHECKING:
     import xarray as xr
 
-__all__ = ["ARRAY_FIELDS", "DynamicState"]
+__all__ = ["ARRAY_DTYPES", "ARRAY_FIELDS", "DynamicState"]
 
-# variable name in a file -> (field, dimension, units, dtype in memory)
-_VARIABLES = {
-    "state_q": ("q", "state_mode", "kg0.5 m", np.float64),
-    "state_qd": ("qd", "state_mode", "kg0.5 m s-1", np.float64),
-    "state_qdd": ("qdd", "state_mode", "kg0.5 m s-2", np.float64),
-    "state_z": ("z", "panto_dof", "m", np.float64),
-    "state_zd": ("zd", "panto_dof", "m s-1", np.float64),
-    "state_zdd": ("zdd", "panto_dof", "m s-2", np.float64),
-    "state_contact": ("contact", "wire", "1", np.uint8),
-    "state_slack": ("slack", "state_dropper", "1", np.uint8),
-    "state_window": ("window", "state_two", "1", np.int64),
-    "state_slack_count": ("slack_count", "state_dropper", "1", np.int64),
-}
 _ATTRS = {"step": int, "time_step": float, "speed": float, "x_start": float, "h_ref": float}
-# the arrays of a state, in the order of the kernel's ``fem.kernel_data.StateArrays`` (made
-# from this tuple, so the two lists cannot drift apart)
-ARRAY_FIELDS = tuple(name for name, *_rest in _VARIABLES.values())
+
+
+def _array(dim: str, units: str, dtype: type) -> Any:
+    """A state array: file variable ``state_<field>`` of dimension ``dim`` and ``units``,
+    ``dtype`` in memory."""
+    return field(metadata={"dim": dim, "units": units, "dtype": dtype})
 
 
 @dataclass
@@ -60,20 +54,20 @@ class DynamicState:
     speed: float  # m/s
     x_start: float  # m
     h_ref: float  # m
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    z: np.ndarray
-    zd: np.ndarray
-    zdd: np.ndarray
-    contact: np.ndarray
-    slack: np.ndarray
-    window: np.ndarray
-    slack_count: np.ndarray
+    q: np.ndarray = _array("state_mode", "kg0.5 m", np.float64)
+    qd: np.ndarray = _array("state_mode", "kg0.5 m s-1", np.float64)
+    qdd: np.ndarray = _array("state_mode", "kg0.5 m s-2", np.float64)
+    z: np.ndarray = _array("panto_dof", "m", np.float64)
+    zd: np.ndarray = _array("panto_dof", "m s-1", np.float64)
+    zdd: np.ndarray = _array("panto_dof", "m s-2", np.float64)
+    contact: np.ndarray = _array("wire", "1", np.uint8)
+    slack: np.ndarray = _array("state_dropper", "1", np.uint8)
+    window: np.ndarray = _array("state_two", "1", np.int64)
+    slack_count: np.ndarray = _array("state_dropper", "1", np.int64)
     wire_static: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        for name, _dim, _units, dtype in _VARIABLES.values():
+        for name, dtype in ARRAY_DTYPES.items():
             setattr(self, name, np.ascontiguousarray(getattr(self, name), dtype=dtype))
         if self.wire_static is not None:
             self.wire_static = np.array(self.wire_static, dtype=np.float64).reshape(2, 2)
@@ -143,3 +137,14 @@ class DynamicState:
                 f"{source}: state_n_modes: {int(n_file)} disagrees with state_q ({state.n_modes})"
             )
         return state
+
+
+# the arrays of a state in their order (the kernel's ``fem.kernel_data.StateArrays`` and
+# ``BatchState`` are made from it), their dtypes, and file variable -> (field, dim, units, dtype)
+ARRAY_FIELDS = tuple(f.name for f in fields(DynamicState) if "dtype" in f.metadata)
+ARRAY_DTYPES = {f.name: f.metadata["dtype"] for f in fields(DynamicState) if "dtype" in f.metadata}
+_VARIABLES = {
+    f"state_{f.name}": (f.name, f.metadata["dim"], f.metadata["units"], f.metadata["dtype"])
+    for f in fields(DynamicState)
+    if "dtype" in f.metadata
+}

@@ -248,21 +248,11 @@ class BatchStatic(NamedTuple):
     h_ref: np.ndarray
 
 
-class BatchState(NamedTuple):
-    """The dynamic states of K candidates, row c candidate c's ``fem.dynamic_state.DynamicState``
-    array: q, qd, qdd (K, n); z, zd, zdd (K, 3); contact (K, 2); slack, slack_count (K, n_d);
-    window (K, 2)."""
-
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    z: np.ndarray
-    zd: np.ndarray
-    zdd: np.ndarray
-    contact: np.ndarray
-    slack: np.ndarray
-    window: np.ndarray
-    slack_count: np.ndarray
+# The dynamic states of K candidates: the fields of StateArrays, each with a leading candidate
+# axis (row c: candidate c's array; q, qd, qdd (K, n); z, zd, zdd (K, 3); contact (K, 2);
+# slack, slack_count (K, n_d); window (K, 2)), generated from the same list.
+BatchState = NamedTuple("BatchState", [(name, np.ndarray) for name in ARRAY_FIELDS])
+BatchState.__doc__ = "The arrays of K ``fem.dynamic_state.DynamicState``, row c candidate c."
 
 
 class BatchOutputs(NamedTuple):

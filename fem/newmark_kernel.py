@@ -52,7 +52,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from fem import kernel_data as kd
-from fem.dynamic_state import DynamicState
+from fem.dynamic_state import ARRAY_DTYPES, ARRAY_FIELDS, DynamicState
 from fem.kernel_stages import predictor_coefficients, time_loop
 
 __all__ = [
@@ -502,16 +502,7 @@ def run_modal_batch(
         h_ref=np.array([float(st.h_ref) for st in states]),
     )
     bs = kd.BatchState(
-        q=stack("q", states),
-        qd=stack("qd", states),
-        qdd=stack("qdd", states),
-        z=stack("z", states),
-        zd=stack("zd", states),
-        zdd=stack("zdd", states),
-        contact=stack("contact", states).astype(np.uint8),
-        slack=stack("slack", states).astype(np.uint8).reshape(k, nd),
-        window=stack("window", states).astype(np.int64),
-        slack_count=stack("slack_count", states).astype(np.int64).reshape(k, nd),
+        *(stack(name, states).astype(dtype, copy=False) for name, dtype in ARRAY_DTYPES.items())
     )
     out = kd.BatchOutputs(
         force=np.zeros((k, n_steps, 2)),
@@ -547,8 +538,7 @@ def run_modal_batch(
     LAST_BATCH_STATS[:] = out.stats
     results = []
     for c, st in enumerate(states):
-        for name in ("q", "qd", "qdd", "z", "zd", "zdd", "contact", "slack", "window",
-                     "slack_count"):  # fmt: skip
+        for name in ARRAY_FIELDS:
             getattr(st, name)[:] = getattr(bs, name)[c]
         st.step += int(n_steps)
         results.append(

@@ -115,7 +115,7 @@ def _simulate(
     model,
     statics: list,
     basis,
-    settings: RunSettings,
+    rs: RunSettings,
     *,
     batched: bool,
     state: DynamicState | xr.Dataset | None,
@@ -123,8 +123,7 @@ def _simulate(
     history: xr.Dataset | None,
     basis_static,
 ) -> list[xr.Dataset]:
-    rs = settings
-    x_start, x_end = rs.x_start, rs.x_end
+    x_start, x_end = rs.x_start, rs.x_end  # None: derived below, per the case
     case = model.case
     sim = case.simulation
     mast_x = case.mast_x

@@ -52,7 +52,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from fem import kernel_data as kd
-from fem.dynamic_state import DynamicState
+from fem.dynamic_state import ARRAY_DTYPES, ARRAY_FIELDS, DynamicState
 from fem.kernel_stages import predictor_coefficients, time_loop
 
 __all__ = [
@@ -102,7 +102,7 @@ class ModalSystem:
     node_x, node_h : wire node x (m, increasing per wire) and element length to the next node (m).
     row_uz, row_beta : Phi row of each node's uz and beta = dw/ds, -1 if constrained.
     zref_node : reference height (m) of each node; linear along an element (straight wire).
-    zs_node, bs_node : static displacement uz (m) and slope beta (-) at each node; the static
+    uz_static, beta_static : static displacement uz (m) and slope beta (-) at each node; the static
         height at x is the linear reference plus the Hermite interpolation of these.
     D : (n_d, n) dropper rows ``psi_d`` (1/sqrt(kg)), droppers sorted by ``d_x`` (C order).
     d_x, kappa, e_s : dropper x (m), ``(1-r) k_d`` (N/m), static elongation (m).
@@ -128,8 +128,8 @@ class ModalSystem:
     row_uz: np.ndarray
     row_beta: np.ndarray
     zref_node: np.ndarray
-    zs_node: np.ndarray
-    bs_node: np.ndarray
+    uz_static: np.ndarray
+    beta_static: np.ndarray
     D: np.ndarray
     d_x: np.ndarray
     kappa: np.ndarray
@@ -318,8 +318,8 @@ def _shared_tuples(
         node_x=sys.node_x,
         node_h=sys.node_h,
         zref=sys.zref_node,
-        z_static=sys.zs_node,
-        slope_static=sys.bs_node,
+        uz_static=sys.uz_static,
+        beta_static=sys.beta_static,
         row_uz=row_uz,
         row_beta=row_beta,
         shapes=shapes,
@@ -421,7 +421,7 @@ def run_modal(
 
 # the ModalSystem fields a candidate of a batch has of its own (the static state); every other
 # field is the basis's and the path's, shared by the batch
-CANDIDATE_FIELDS = ("zs_node", "bs_node", "e_s", "c_off", "act_static")
+CANDIDATE_FIELDS = ("uz_static", "beta_static", "e_s", "c_off", "act_static")
 # the shared traffic of the last run_modal_batch call (fem.kernel_data.BatchOutputs.stats)
 LAST_BATCH_STATS = np.zeros(5, dtype=np.int64)
 _SHARED_ARRAYS = ("omega2", "cdamp", "Phi", "D", "kappa", "d_x", "node_x", "row_uz", "sa_row")
@@ -493,8 +493,8 @@ def run_modal_batch(
         return np.ascontiguousarray(np.stack([getattr(o, name) for o in src]))
 
     per = kd.BatchStatic(
-        z_static=stack("zs_node", systems),
-        slope_static=stack("bs_node", systems),
+        uz_static=stack("uz_static", systems),
+        beta_static=stack("beta_static", systems),
         point_z=np.zeros((k, 2)),
         elongation_static=stack("e_s", systems).reshape(k, nd),
         force_off=stack("c_off", systems).reshape(k, nd),
@@ -502,16 +502,7 @@ def run_modal_batch(
         h_ref=np.array([float(st.h_ref) for st in states]),
     )
     bs = kd.BatchState(
-        q=stack("q", states),
-        qd=stack("qd", states),
-        qdd=stack("qdd", states),
-        z=stack("z", states),
-        zd=stack("zd", states),
-        zdd=stack("zdd", states),
-        contact=stack("contact", states).astype(np.uint8),
-        slack=stack("slack", states).astype(np.uint8).reshape(k, nd),
-        window=stack("window", states).astype(np.int64),
-        slack_count=stack("slack_count", states).astype(np.int64).reshape(k, nd),
+        *(stack(name, states).astype(dtype, copy=False) for name, dtype in ARRAY_DTYPES.items())
     )
     out = kd.BatchOutputs(
         force=np.zeros((k, n_steps, 2)),
@@ -547,8 +538,7 @@ def run_modal_batch(
     LAST_BATCH_STATS[:] = out.stats
     results = []
     for c, st in enumerate(states):
-        for name in ("q", "qd", "qdd", "z", "zd", "zdd", "contact", "slack", "window",
-                     "slack_count"):  # fmt: skip
+        for name in ARRAY_FIELDS:
             getattr(st, name)[:] = getattr(bs, name)[c]
         st.step += int(n_steps)
         results.append(

@@ -85,12 +85,13 @@ def _dropper_rows(geo: PathGeometry, bdof: np.ndarray, Phi: np.ndarray) -> np.nd
 def residual_flexibility_key(model, static, basis, n: int, band: float) -> str:
     """sha256 naming a residual flexibility on disk: the basis (fingerprint, a digest of its
     frequencies and sampled shapes, the modes used), the static state its K comes from (its
-    provenance, else its u and dropper lengths), the discretisation and the band."""
+    provenance, else its u and dropper lengths), the catenary's discretisation (not the
+    pantograph: a candidate with other pantograph values shares it) and the band."""
     provenance = getattr(static, "provenance", "")
     blob = repr(
         (
             RF_FORMAT,
-            model.fingerprint(),
+            model.catenary_fingerprint(),
             provenance or _digest(static.u, static.dropper_length),
             basis_key(basis, n),
             float(band),
@@ -117,7 +118,7 @@ def contact_residual_flexibility(
     freq = np.asarray(basis.frequency_hz, dtype=float)
     n = freq.shape[0] if n_modes is None else int(n_modes)
     key = (
-        model.fingerprint(),
+        model.catenary_fingerprint(),
         _digest(static.u, static.dropper_length),
         *basis_key(basis, n),
         float(band),

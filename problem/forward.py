@@ -13,6 +13,11 @@ candidate's static wire height (``fem.dynamics.follow_static_change``). The cand
 on the force before ``restart_x`` is neglected: that is the approximation of the paper's
 causality idea, measured in ``tests/test_dynamics.py`` (0.04-0.1 N RMS 20-50 m before a span
 whose droppers are 20 mm longer, for an 8 N effect).
+
+Global parameters (``global_names``, :mod:`problem.calibration`): a request's vector holds the
+layout's geometry, then the relative deviation of each global parameter; a candidate runs with
+the case's pantograph carrying those values (same basis, other pantograph matrices). A
+candidate whose global values differ from its incumbent's never restarts from it.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 import xarray as xr
 from mpi4py import MPI
 
+from fem.model import Model
 from fem.static import StaticState
 from fem.time_grid import time_grid
 from inverse.evaluator import EvalRequest, ForwardResult
@@ -45,6 +51,8 @@ class CatenaryForward:
     restart : use the causality restart for requests that carry ``restart_x``.
     comm : communicator of the static solves (one rank: ``MPI.COMM_SELF``).
     survey_points : ``(x, wire, quantity)`` points whose static values go to ``"survey"``.
+    global_names : global parameters (:data:`problem.calibration.GLOBAL_NAMES`) whose relative
+        deviations follow the geometry in a request's vector (default none).
     speeds_kmh : speeds (km/h) to simulate each candidate at (default: the case speed only).
         The run at the case speed gives ``ForwardResult.force`` and ``"contact_height"``;
         another speed v gives the observables :func:`force_key` (v) and
@@ -63,6 +71,7 @@ class CatenaryForward:
         cache_size: int = 4,
         survey_points: list | tuple = (),
         speeds_kmh: list | tuple | None = None,
+        global_names: list | tuple = (),
     ):
         self.setup = setup
         self.layout = layout
@@ -83,9 +92,42 @@ class CatenaryForward:
         self.n_static = 0
         self.n_simulations = 0
         self.n_restarts = 0
+        self.global_names = tuple(str(n) for n in global_names)
+        self._models: OrderedDict[bytes, Model] = OrderedDict()
 
     def full_theta(self, theta: np.ndarray) -> np.ndarray:
-        return self.setup.layout_full.embed(self.layout, np.asarray(theta, float), self.base)
+        """The full-layout geometry (m) of a request's vector."""
+        geo = np.asarray(theta, float)[: len(self.layout)]
+        return self.setup.layout_full.embed(self.layout, geo, self.base)
+
+    def globals_of(self, theta: np.ndarray | None) -> np.ndarray | None:
+        """The relative deviations (1) of the global parameters in a request's vector."""
+        return None if theta is None else np.asarray(theta, float)[len(self.layout) :]
+
+    def model_for(self, g: np.ndarray | None) -> Model:
+        """The model whose pantograph carries the global deviations ``g`` (1): the setup's
+        model for none or all zero, else the same catenary with another pantograph."""
+        if g is None or not np.any(g):
+            return self.setup.model
+        key = np.ascontiguousarray(g, dtype=float).tobytes()
+        model = self._models.get(key)
+        if model is None:
+            from dataclasses import replace
+
+            from problem.calibration import case_global_value, with_globals
+
+            case = self.setup.case
+            values = {
+                n: case_global_value(case.pantograph, n) * (1.0 + float(r))
+                for n, r in zip(self.global_names, g, strict=True)
+            }
+            variant = replace(case, pantograph=with_globals(case.pantograph, values))
+            model = replace(self.setup.model, case=variant)
+            self._models[key] = model
+            while len(self._models) > self._cache_size:
+                self._models.popitem(last=False)
+        self._models.move_to_end(key)
+        return model
 
     def static_state(
         self, theta_full: np.ndarray, incumbent_full: np.ndarray | None = None
@@ -117,8 +159,11 @@ class CatenaryForward:
         static: StaticState | None = None,
         speed_kmh: float | None = None,
         x_end: float | None = None,
+        g: np.ndarray | None = None,
+        incumbent_g: np.ndarray | None = None,
     ) -> xr.Dataset:
-        """Simulate the catenary of ``theta_full`` (at ``speed_kmh``, default the case's).
+        """Simulate the catenary of ``theta_full`` (at ``speed_kmh``, default the case's) with
+        the global deviations ``g`` (1; the incumbent's: ``incumbent_g``).
 
         With ``restart_x`` and the incumbent the candidate modifies, the run restarts from the
         incumbent's state saved at ``restart_x`` (computed once per incumbent and cached, on
@@ -137,31 +182,39 @@ class CatenaryForward:
             kw["speed_kmh"] = float(speed_kmh)
         x_start = time_grid(s.case).x_start
         static = self.static_state(theta_full) if static is None else static
+        model = self.model_for(g)
         if (
             not self.restart
             or restart_x is None
             or incumbent_full is None
             or restart_x <= x_start + 1.0
+            or not _same_globals(g, incumbent_g)
         ):
-            return simulate(s.model, static, s.basis, x_end=x_end, **kw)
-        base = self._incumbent_run(incumbent_full, restart_x, float64, speed_kmh, kw)
+            return simulate(model, static, s.basis, x_end=x_end, **kw)
+        base = self._incumbent_run(incumbent_full, restart_x, float64, speed_kmh, kw, g)
         self.n_restarts += 1
-        return simulate(s.model, static, s.basis, state=base, history=base, x_end=x_end, **kw)
+        return simulate(model, static, s.basis, state=base, history=base, x_end=x_end, **kw)
 
     def _incumbent_run(
-        self, incumbent_full: np.ndarray, restart_x: float, float64: bool, speed_kmh, kw: dict
+        self,
+        incumbent_full: np.ndarray,
+        restart_x: float,
+        float64: bool,
+        speed_kmh,
+        kw: dict,
+        g: np.ndarray | None = None,
     ) -> xr.Dataset:
         """The incumbent's run to :data:`BASE_TAIL_M` past ``restart_x`` with its state saved
         there (made once per incumbent, restart and speed, and cached)."""
         from fem.dynamics import simulate
 
         s = self.setup
-        key = self._key(incumbent_full, restart_x, float64, speed_kmh)
+        key = self._key(incumbent_full, restart_x, float64, speed_kmh, g)
         base = self._cache.get(key)
         if base is None:  # the incumbent's run up to just past the restart: its history
             inc_static = self.static_state(incumbent_full)  # from the design
             tail = restart_x + BASE_TAIL_M
-            base = simulate(s.model, inc_static, s.basis, save_state_at=restart_x,
+            base = simulate(self.model_for(g), inc_static, s.basis, save_state_at=restart_x,
                             x_end=tail if tail < self.x_grid[-1] else None, **kw)  # fmt: skip
             self._cache[key] = base
             while len(self._cache) > self._cache_size:
@@ -179,6 +232,7 @@ class CatenaryForward:
             and req.restart_x is not None
             and req.incumbent is not None
             and req.restart_x > time_grid(self.setup.case).x_start + 1.0
+            and _same_globals(self.globals_of(req.theta), self.globals_of(req.incumbent))
         )
 
     def batch(self, requests: list[EvalRequest]) -> list[ForwardResult]:
@@ -209,6 +263,7 @@ class CatenaryForward:
         t0 = time.perf_counter()
         s = self.setup
         inc = self.full_theta(reqs[0].incumbent)
+        g = self.globals_of(reqs[0].incumbent)
         statics = [self.static_state(self.full_theta(r.theta), inc) for r in reqs]
         obs: list[dict] = [{} for _ in reqs]
         if self.survey_points:
@@ -226,8 +281,9 @@ class CatenaryForward:
             kw = {"n_modes": s.n_modes, "basis_static": s.nominal, "float32_rows": False}
             if not at_case:
                 kw["speed_kmh"] = float(v)
-            base = self._incumbent_run(inc, reqs[0].restart_x, True, None if at_case else v, kw)
-            runs = simulate_batch(s.model, statics, s.basis, state=base, history=base,
+            base = self._incumbent_run(inc, reqs[0].restart_x, True, None if at_case else v, kw,
+                                       g)  # fmt: skip
+            runs = simulate_batch(self.model_for(g), statics, s.basis, state=base, history=base,
                                   x_end=x_end, **kw)  # fmt: skip
             self.n_simulations += len(reqs)
             self.n_restarts += len(reqs)
@@ -257,9 +313,11 @@ class CatenaryForward:
         return end if end < float(self.x_grid[-1]) - 1.0 else None
 
     def _key(
-        self, incumbent_full: np.ndarray, restart_x: float, float64: bool, speed_kmh=None
+        self, incumbent_full: np.ndarray, restart_x: float, float64: bool, speed_kmh=None, g=None
     ) -> bytes:
         h = hashlib.sha256(np.ascontiguousarray(incumbent_full, dtype=float).tobytes())
+        if g is not None and np.any(g):
+            h.update(b"globals" + np.ascontiguousarray(g, dtype=float).tobytes())
         h.update(np.float64(restart_x).tobytes())
         h.update(b"f64" if float64 else b"f32")
         if speed_kmh is not None:
@@ -295,6 +353,7 @@ class CatenaryForward:
         t0 = time.perf_counter()
         theta = self.full_theta(req.theta)
         inc = None if req.incumbent is None else self.full_theta(req.incumbent)
+        g, inc_g = self.globals_of(req.theta), self.globals_of(req.incumbent)
         static = self.static_state(theta, inc)
         obs = {}
         if self.survey_points:
@@ -313,7 +372,8 @@ class CatenaryForward:
         for v in self.speeds_kmh:
             at_case = force_key(v, case_kmh) == "force"
             ds = self.run(theta, req.restart_x, inc, float64=f64, static=static,
-                          speed_kmh=None if at_case else v, x_end=x_end)  # fmt: skip
+                          speed_kmh=None if at_case else v, x_end=x_end, g=g,
+                          incumbent_g=inc_g)  # fmt: skip
             self.n_simulations += 1
             sim_wall += float(ds.attrs.get("wall_time_s", 0.0))
             grid = self.x_grid if at_case else self.grids[v]
@@ -337,6 +397,13 @@ class CatenaryForward:
 def sample_grid(setup: ForwardSetup) -> np.ndarray:
     """x of the simulation's samples from the contact start to the sector end + 5 m (m)."""
     return time_grid(setup.case).x
+
+
+def _same_globals(g: np.ndarray | None, incumbent_g: np.ndarray | None) -> bool:
+    """Whether a candidate's global deviations are its incumbent's (a restart is valid)."""
+    a = np.zeros(0) if g is None else np.asarray(g, float)
+    b = np.zeros(0) if incumbent_g is None else np.asarray(incumbent_g, float)
+    return a.shape == b.shape and np.array_equal(a, b)
 
 
 BASE_TAIL_M = 1.0  # m an incumbent's run for restarts goes past its restart point
@@ -371,12 +438,14 @@ def make_forward(
     survey_points: list | None = None,
     speeds_kmh: list | None = None,
     base_theta: list | None = None,
+    global_names: list | None = None,
 ) -> CatenaryForward:
     """Forward factory of every rank: the FE forward of ``spec`` (a :class:`ForwardSpec` dict)
     over the parameters ``names`` (and the survey values at ``survey_points``, ``(x, wire,
     quantity)``; runs at each of ``speeds_kmh``, default the case speed; ``base_theta``: the
-    full-layout values of the parameters that are not variables, m, default 0); case, model and
-    basis built once per process."""
+    full-layout values of the parameters that are not variables, m, default 0; ``global_names``:
+    the global parameters whose relative deviations follow the geometry in a request); case,
+    model and basis built once per process."""
     from mpi4py import MPI
 
     fspec = ForwardSpec.from_dict(spec)
@@ -387,4 +456,5 @@ def make_forward(
         setup, layout, sample_grid(setup), restart=fspec.restart,
         survey_points=survey_points or (), speeds_kmh=speeds_kmh,
         base_theta=None if base_theta is None else np.asarray(base_theta, dtype=float),
+        global_names=global_names or (),
     )  # fmt: skip

@@ -6,12 +6,20 @@ surveys) in one weighted least-squares objective with a Gaussian prior, and its 
 values of the static state) and the truth when the records are synthetic; :func:`run_gn` runs
 :func:`inverse.gn.run.identify_gn` and writes ``identify.nc`` (estimate, posterior std
 and covariance, identifiability, weakest directions, chi2/nu per block, at-bound flags).
+
+Global parameters (:mod:`problem.calibration`): those of ``spec.calibrate`` are estimated with
+the geometry (the optimiser's vector: the geometry, then their relative deviations); with
+``bias``, every other global parameter of the case gets its linearised bias of the geometry
+(:mod:`problem.global_bias`). ``identify.nc`` keeps the geometry on ``parameter`` and puts the
+calibrated values on ``calibrated`` and the bias on ``(parameter, global_parameter)``
+(:mod:`problem.global_result`).
 """
 
 from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +43,13 @@ from inverse.replay import COUNT_KINDS
 from inverse.residuals import ObservationSet
 from inverse.store import run_key
 from inverse.survey import SurveyObservation, read_survey
+from problem.calibration import (
+    GlobalParameter,
+    calibrated_parameters,
+    global_names_of,
+    parse_calibrate,
+    record_global_value,
+)
 from problem.forward import SPEED_TOLERANCE_KMH, force_key, height_key, sample_grid, speed_grid
 from problem.identification import identification_layout
 from problem.record_header import RecordHeader, read_record_header
@@ -69,6 +84,8 @@ class GNSetup:
     forward_factory: ForwardFactory
     truth: np.ndarray | None
     key: str
+    calibrated: tuple[GlobalParameter, ...] = ()  # estimated with the geometry
+    biased: tuple[GlobalParameter, ...] = ()  # the others, for the linearised bias
 
 
 def record_noise_std(header: RecordHeader, given: float | None) -> float:
@@ -144,11 +161,20 @@ def build_gn(
     force_std: float | None = None,
     survey_std: float | None = None,
     estimate_nuisances: tuple[str, ...] = ("offset", "shift", "stretch"),
+    bias: bool = False,
 ) -> GNSetup:
-    """The GN problem of ``spec``: every force record (with its nuisances) and every survey."""
+    """The GN problem of ``spec``: every force record (with its nuisances) and every survey,
+    the geometry and the global parameters of ``spec.calibrate``; ``bias``: the forward also
+    takes the case's other global parameters (for :func:`problem.global_bias.linearised_bias`)."""
     spec = IdentificationSpec.from_dict(spec)
     setup = shared_setup(spec.forward)
     case = setup.case
+    calibrated = parse_calibrate(list(spec.calibrate), case)
+    biased = ()
+    if bias:
+        names = {g.name for g in calibrated}
+        biased = parse_calibrate([n for n in global_names_of(case) if n not in names], case,
+                                 "--bias")  # fmt: skip
     sim = case.simulation
     brackets = spec.parameters == "all"  # else the droppers of the sector
     layout = identification_layout(case, "A1" if brackets else "A4", spec.spans)
@@ -158,6 +184,7 @@ def build_gn(
     filt = functools.partial(lowpass, cutoff_hz=sim.filter_cutoff_hz)
     observations = []
     truth = None
+    record_values: dict = {}
     case_kmh = float(sim.speed_kmh)
     speeds: list[float] = []  # km/h the forward simulates (one per distinct record speed)
     spans = spec.spans if spec.spans is not None else case.identified_spans
@@ -207,6 +234,7 @@ def build_gn(
         observations.append(obs)
         if truth is None:
             truth = header.true_theta(layout)
+            record_values = _stated_case_values(header)
     check_records_agree(seen)
     points = []
     x_range = (float(case.mast_x[0]), float(case.mast_x[-1]))
@@ -228,14 +256,32 @@ def build_gn(
             "names": list(layout.names),
             "survey_points": points,
             "speeds_kmh": speeds if speeds and speeds != [case_kmh] else None,
+            **({"global_names": [g.name for g in (*calibrated, *biased)]}
+               if calibrated or biased else {}),
         },
-    )
-    problem = GNProblem(GNParameters.from_layout(layout), ObservationSet(observations))
+    )  # fmt: skip
+    parameters = calibrated_parameters(GNParameters.from_layout(layout), calibrated, sector[0])
+    problem = GNProblem(parameters, ObservationSet(observations))
+    if truth is not None and calibrated:  # the record's values, as relative deviations
+        stated = [record_global_value(record_values, g.name) for g in calibrated]
+        rel = [
+            np.nan if v is None else v / g.value - 1.0
+            for g, v in zip(calibrated, stated, strict=True)
+        ]
+        truth = np.concatenate([truth, rel])
     key = run_key(
         case=setup.fingerprint, spec=portable_spec(spec), force_std=force_std,
         survey_std=survey_std, nuisances=list(estimate_nuisances),
     )  # fmt: skip
-    return GNSetup(spec, problem, layout, factory, truth, key)
+    return GNSetup(spec, problem, layout, factory, truth, key, calibrated, biased)
+
+
+def _stated_case_values(header: RecordHeader) -> dict:
+    """The ``case_values`` a synthetic record states (empty for a measured record)."""
+    try:
+        return dict(json.loads(str(header.attrs.get("case_values") or "{}")))
+    except ValueError:
+        return {}
 
 
 def portable_spec(spec: IdentificationSpec) -> dict:
@@ -290,14 +336,23 @@ def gn_journal(gn: GNSetup, cfg: GNConfig, out: str | Path) -> tuple[Path, str]:
 
 
 def write_gn_result(
-    gn: GNSetup, result, cfg: GNConfig, key: str, out: str | Path, log: BatchLog | None = None
+    gn: GNSetup,
+    result,
+    cfg: GNConfig,
+    key: str,
+    out: str | Path,
+    log: BatchLog | None = None,
+    bias: np.ndarray | None = None,
 ) -> None:
     """Write the GN result file ``out`` (``catenary_kind = identify-gn``) atomically; with the
     evaluator's ``log``, also how the evaluations went out: batch count, largest batch (a
-    Jacobian: all columns of an iteration in one batch) and the evaluations of each rank."""
+    Jacobian: all columns of an iteration in one batch) and the evaluations of each rank;
+    ``bias``: the linearised bias of each of ``gn.biased`` (m per prior std)."""
     from common.version import software_version
+    from problem.global_result import split_globals
 
     ds = gn_dataset(result, gn.problem, truth=gn.truth)
+    ds = split_globals(ds, gn.calibrated)
     limit = chi2_limit_per_nu(result.fit.nu)
     ds["chi2_per_nu_limit"] = (
         "block", limit, {"units": "1", "long_name": "99.9 % quantile of chi2/nu under noise alone"},
@@ -314,6 +369,16 @@ def write_gn_result(
         {"units": "m", "long_name": "posterior std times sqrt(chi2/nu of all data) when a block "
                                     "is misfit (else the posterior std)"},
     )  # fmt: skip
+    if "global_posterior_std" in ds:
+        ds["global_posterior_std_inflated"] = (
+            "calibrated", ds.global_posterior_std.values * scale,
+            {"units": "see calibrated_units", "long_name": "global_posterior_std inflated as "
+                                                           "posterior_std_inflated"},
+        )  # fmt: skip
+    if bias is not None:
+        from problem.global_result import add_bias
+
+        add_bias(ds, gn.biased, bias[: len(gn.layout)])
     _add_data_points(ds, gn.problem.observations, result)
     _add_stage_table(ds, result.steps)
     for line in misfit_warnings(result.block_names, result.fit.chi2, result.fit.nu):
@@ -383,10 +448,16 @@ def run_gn(
     step_runner : the step hook of :func:`inverse.gn.run.identify_gn` (the Prefect flow makes
     each step a task run); the journals are those of every run of ``gn`` with this config.
     """
+    from problem.global_bias import PaddedEvaluator, linearised_bias
+
     cfg = gn_run_config(config)
     journal_dir, key = gn_journal(gn, cfg, out)
     log = BatchLog(evaluator)
-    result = identify_gn(gn.problem, log, config=cfg, journal_dir=journal_dir, key=key,
+    padded = PaddedEvaluator(log, len(gn.biased))
+    result = identify_gn(gn.problem, padded, config=cfg, journal_dir=journal_dir, key=key,
                          step_runner=step_runner)  # fmt: skip
-    write_gn_result(gn, result, cfg, key, out, log)
+    bias = None
+    if gn.biased:
+        bias = linearised_bias(gn.problem, log, result, [g.rel_std for g in gn.biased])
+    write_gn_result(gn, result, cfg, key, out, log, bias)
     return result

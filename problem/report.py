@@ -57,6 +57,11 @@ class IdentificationResult:
     survey: list[tuple[float, str, str, float, float]] = field(default_factory=list)
     sector: tuple[float, float] | None = None
     steps: list[dict] = field(default_factory=list)  # GN: label, stage, chi2, counts, phases
+    # GN: calibrated global parameters (name, units, estimate, std, prior, identifiability,
+    # true value or None) and the largest dropper shift of each uncalibrated one's bias (name,
+    # units, m per prior std, the parameter it moves most)
+    globals_: list[dict] = field(default_factory=list)
+    bias: list[dict] = field(default_factory=list)
 
     @property
     def groups(self) -> np.ndarray:
@@ -144,6 +149,7 @@ def _read_gn(ds, res: IdentificationResult) -> None:
                  "wall_time": float(ds.step_wall_time.values[i]),
                  **{k: int(ds[f"step_{k}"].values[i]) for k in keys}, "phases": phases}
             )  # fmt: skip
+    _read_globals(ds, res)
     spec = json.loads(ds.attrs.get("spec", "{}") or "{}")
     res.case = str(spec.get("forward", {}).get("case", res.case))
     if "data_block" in ds:
@@ -163,6 +169,34 @@ def _read_gn(ds, res: IdentificationResult) -> None:
                  float(sv.std[k]))
                 for k in range(len(sv.x))
             ]  # fmt: skip
+
+
+def _read_globals(ds, res: IdentificationResult) -> None:
+    """The calibrated global parameters and the linearised bias of a GN result, if any."""
+    if "global_estimate" in ds:
+        for i, name in enumerate(str(n) for n in ds.calibrated.values):
+            t = ds.global_true_value.values[i] if "global_true_value" in ds else np.nan
+            res.globals_.append(
+                {"name": name, "units": str(ds.calibrated_units.values[i]),
+                 "estimate": float(ds.global_estimate.values[i]),
+                 "std": float(ds.global_posterior_std.values[i]),
+                 "prior": float(ds.global_prior_value.values[i]),
+                 "prior_std": float(ds.global_prior_std.values[i]),
+                 "identifiability": float(ds.global_identifiability.values[i]),
+                 "truth": float(t) if np.isfinite(t) else None}
+            )  # fmt: skip
+    if "linearised_bias" in ds:
+        b = np.abs(ds.linearised_bias.values)
+        droppers = np.array([str(n).startswith("L_d.") for n in ds.parameter.values])
+        if droppers.any():
+            b = np.where(droppers[:, None], b, 0.0)
+        for j, name in enumerate(str(n) for n in ds.global_parameter.values):
+            i = int(np.argmax(b[:, j]))
+            res.bias.append(
+                {"name": name, "shift": float(b[i, j]),
+                 "parameter": str(ds.parameter.values[i]),
+                 "rel_std": float(ds.global_parameter_rel_std.values[j])}
+            )  # fmt: skip
 
 
 def _read_bo(ds, res: IdentificationResult) -> None:
@@ -239,6 +273,24 @@ def report_text(res: IdentificationResult) -> str:
         )
     if res.truth is None:
         lines.append("  (no truth: give the synthetic reference with --truth for the errors)")
+    if res.globals_:
+        lines.append(
+            f"  {'global':<18}{'estimate':>12}{'std':>11}{'case':>12}{'identif.':>10}"
+            f"{'record':>12}  units"
+        )
+        for g in res.globals_:
+            true = "-" if g["truth"] is None else f"{g['truth']:.6g}"
+            lines.append(
+                f"  {g['name']:<18}{g['estimate']:>12.6g}{g['std']:>11.3g}{g['prior']:>12.6g}"
+                f"{g['identifiability']:>10.2f}{true:>12}  {g['units']}"
+            )
+    if res.bias:
+        lines.append("  linearised bias: largest dropper shift per prior std of a global parameter")
+        for b in sorted(res.bias, key=lambda b: -b["shift"]):
+            lines.append(
+                f"  {b['name']:<18}(+{100 * b['rel_std']:.0f} %) {1e3 * b['shift']:8.3f} mm "
+                f"at {b['parameter']}"
+            )
     for b in res.blocks:
         flag = "  MISFIT" if b["misfit"] else ""
         lines.append(

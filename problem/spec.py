@@ -142,6 +142,8 @@ class IdentificationSpec:
     parameters : GN only: ``droppers`` (the default) or ``all`` (droppers and the three mast
         parameters H_mw, H_sa, Y_sa of the masts of those spans). None = the algorithm's own
         set (A4/A5 droppers; A1-A3 droppers and masts; GN droppers).
+    calibrate : GN only: global parameters estimated with the geometry, ``NAME:REL`` each
+        (:func:`problem.calibration.parse_calibrate`; checked against the case there).
     """
 
     forward: ForwardSpec
@@ -149,6 +151,7 @@ class IdentificationSpec:
     algorithm: str = "A4"
     spans: tuple[int, int] | None = None
     parameters: str | None = None
+    calibrate: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "forward", ForwardSpec.from_dict(self.forward))
@@ -174,6 +177,12 @@ class IdentificationSpec:
                     f"--parameters: only for --algorithm GN (the paper's {self.algorithm} "
                     "identifies its own parameter set)"
                 )
+        object.__setattr__(self, "calibrate", tuple(str(c) for c in self.calibrate or ()))
+        if self.calibrate and self.algorithm != "GN":
+            raise UserError(
+                f"--calibrate: only for --algorithm GN (not {self.algorithm}): the global "
+                "parameters are estimated with the geometry by Gauss-Newton"
+            )
 
     @property
     def records(self) -> tuple[Observation, ...]:
@@ -188,6 +197,7 @@ class IdentificationSpec:
             "spans": None if self.spans is None else list(self.spans),
             # only when set: the specs (and run keys) of earlier runs stay as they were
             **({"parameters": self.parameters} if self.parameters is not None else {}),
+            **({"calibrate": list(self.calibrate)} if self.calibrate else {}),
         }
 
     @classmethod

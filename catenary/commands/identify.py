@@ -84,6 +84,17 @@ def add_parser(sub) -> None:
         default=None,
         help="km/h of a record without one",
     )
+    s.add_argument(
+        "--calibrate", default=None, metavar="NAME[:REL][,...]",
+        help="GN: global parameters estimated with the geometry (pantograph mass.0..2, "
+        "stiffness.0..2, damping.0..2, static_force, contact_stiffness; REL: relative prior "
+        "std, default per kind); also the config's top-level key calibrate",
+    )  # fmt: skip
+    s.add_argument(
+        "--bias", action="store_true",
+        help="GN: the linearised bias of the geometry per prior std of every uncalibrated "
+        "global parameter (one full run each, at the solution); also config key bias = true",
+    )  # fmt: skip
     s.add_argument("--no-restart", action="store_true", help="always simulate from the start")
     s.add_argument("--mpi", action="store_true", help="evaluate BO batches on the MPI ranks")
     s.add_argument("--flow", action="store_true", help="run as a Prefect flow (ephemeral)")
@@ -91,8 +102,9 @@ def add_parser(sub) -> None:
     s.set_defaults(func=run)
 
 
-def identification_spec(args) -> IdentificationSpec:
-    """The problem of the command's options (checked before anything is computed)."""
+def identification_spec(args, config: dict | None = None) -> IdentificationSpec:
+    """The problem of the command's options and ``config`` (its ``calibrate`` key), checked
+    before anything is computed."""
     algorithms = (*ALGORITHMS, "GN")
     if args.algorithm.upper() not in algorithms:
         raise UserError(f"--algorithm: {args.algorithm!r} is not one of {', '.join(algorithms)}")
@@ -109,6 +121,7 @@ def identification_spec(args) -> IdentificationSpec:
         algorithm=args.algorithm,
         spans=parse_range(args.spans),
         parameters=args.parameters,
+        calibrate=calibrate_option(args, config or {}, case),
     )
     check_files("--reference", *args.reference)
     if args.survey:  # its rows checked (columns, wires, stds, x within the case) up front
@@ -117,6 +130,28 @@ def identification_spec(args) -> IdentificationSpec:
         extent = (float(case.mast_x[0]), float(case.mast_x[-1]))
         read_survey(args.survey, default_std=args.survey_std, x_range=extent)
     return spec
+
+
+def calibrate_option(args, config: dict, case) -> tuple[str, ...]:
+    """``--calibrate`` (else the config's ``calibrate``: a string or a list of NAME[:REL]) as
+    checked ``NAME:REL`` items."""
+    from problem.calibration import parse_calibrate
+
+    given = getattr(args, "calibrate", None)
+    source = "--calibrate"
+    if given is None and "calibrate" in config:
+        given, source = config["calibrate"], f"{args.config}: calibrate"
+        if not isinstance(given, str | list):
+            raise UserError(f"{source}: must be a string or a list of NAME[:REL], got {given!r}")
+    return tuple(g.spec for g in parse_calibrate(given, case, source))
+
+
+def bias_option(args, config: dict) -> bool:
+    """``--bias``, else the config's ``bias`` (true or false)."""
+    value = config.get("bias", False)
+    if not isinstance(value, bool):
+        raise UserError(f"{args.config}: bias: must be true or false, got {value!r}")
+    return bool(getattr(args, "bias", False) or value)
 
 
 def identify_config(args) -> dict:
@@ -221,8 +256,11 @@ def run_identify(spec: IdentificationSpec, config: dict, out: str, comm, *, mpi=
     return result
 
 
-def run_gauss_newton(spec, config, out, comm, *, mpi=False, force_std=None, survey_std=None):
-    """Gauss-Newton (serial or with the Jacobian batches on the MPI ranks of ``comm``)."""
+def run_gauss_newton(
+    spec, config, out, comm, *, mpi=False, force_std=None, survey_std=None, bias=False
+):
+    """Gauss-Newton (serial or with the Jacobian batches on the MPI ranks of ``comm``);
+    ``bias``: the linearised bias of every uncalibrated global parameter too."""
     from inverse.evaluator import SerialEvaluator
     from inverse.mpi_evaluator import mpi_evaluator
     from problem.gn import build_gn, run_gn
@@ -231,7 +269,11 @@ def run_gauss_newton(spec, config, out, comm, *, mpi=False, force_std=None, surv
         raise UserError(f"running on {comm.size} MPI ranks: add --mpi to share the Jacobians")
     if comm.size > 1:
         build_setup(spec.forward, comm)  # collective: the basis, into the cache
-    gn = build_gn(spec, force_std=force_std, survey_std=survey_std) if comm.rank == 0 else None
+    gn = (
+        build_gn(spec, force_std=force_std, survey_std=survey_std, bias=bias)
+        if comm.rank == 0
+        else None
+    )
     if comm.size > 1:
         factory = comm.bcast(gn.forward_factory if gn else None, root=0)
         with mpi_evaluator(comm, factory) as ev:
@@ -271,10 +313,16 @@ def _gn_report(gn, res, out: str) -> str:
         err = (
             ""
             if gn.truth is None
-            else f"{1e3 * np.sqrt(np.mean((res.theta - gn.truth)[sel] ** 2)):.3f}"
+            else f"{1e3 * np.sqrt(np.mean((res.theta[:n] - gn.truth[:n])[sel] ** 2)):.3f}"
         )
         lines.append(f"  {kind:<7}  {err:>14}  {1e3 * std[sel].mean():23.3f}  "
                      f"{int((ident[sel] >= 0.5).sum()):>8} of {int(sel.sum())}")  # fmt: skip
+    for k, g in enumerate(getattr(gn, "calibrated", ())):
+        r = res.theta[n + k]
+        true = "" if gn.truth is None else f" (record {g.physical(gn.truth[n + k]):.6g})"
+        lines.append(f"  global {g.name}: {g.physical(r):.6g} +- {g.value * res.std[n + k]:.3g}"
+                     f" (case {g.value:.6g}, identifiability {res.identifiability[n + k]:.2f})"
+                     f"{true}")  # fmt: skip
     for name, rms, c2 in zip(res.block_names, res.fit.rms, res.fit.chi2_per_nu, strict=True):
         lines.append(f"  block {name}: residual RMS {rms:.4g}, chi2/nu {c2:.2f}")
     lines.append(
@@ -332,10 +380,15 @@ def report(result, out: str) -> str:
 
 def run(args) -> int:
     comm = world()
+    config = identify_config(args)
+    spec = identification_spec(args, config)
+    bias = bias_option(args, config)
+    if bias and spec.algorithm != "GN":
+        raise UserError(f"--bias: only for --algorithm GN (not {spec.algorithm})")
     result = run_identify(
-        identification_spec(args), identify_config(args), args.out, comm, mpi=args.mpi,
+        spec, config, args.out, comm, mpi=args.mpi,
         flow=args.flow, max_evaluations=args.max_evaluations,
-        gn_options={"force_std": args.force_std, "survey_std": args.survey_std},
+        gn_options={"force_std": args.force_std, "survey_std": args.survey_std, "bias": bias},
     )  # fmt: skip
     if comm.rank == 0 and result is not None:
         print(report(result, args.out))

@@ -4,6 +4,12 @@ The joining layer builds a :class:`GNParameters` from the case's parameter layou
 span and position of each parameter); the inverse layer needs nothing else. The prior is
 Gaussian, N(mean, prior_std^2) per parameter, by default N(0, (bound/2)^2) with
 ``bound = max(|lower|, |upper|)``.
+
+A parameter may act on the whole record (``whole_record``: a global model value, such as a
+pantograph mass, calibrated with the geometry): it is free in every window, belongs to no
+span, and its finite-difference column is a full run (no restart from an incumbent's state, no
+truncation). ``fd_step`` gives a parameter its own finite-difference step (in its units; NaN:
+the config's ``fd_step``).
 """
 
 from __future__ import annotations
@@ -27,6 +33,8 @@ class GNParameters:
     pairs : index pairs ``(i, j)`` of parameters that may be exchanged (wire 1 / wire 2 of the
         same dropper position): the swap trial of Gauss-Newton tries ``theta[i] <-> theta[j]``.
     prior_mean, prior_std : m; default 0 and ``max(|lower|, |upper|) / 2``.
+    whole_record : (n,) bool, default all False: parameters that act on the whole record.
+    fd_step : (n,) finite-difference step of each parameter (its units), NaN = the config's.
     """
 
     names: tuple[str, ...]
@@ -37,6 +45,8 @@ class GNParameters:
     pairs: tuple[tuple[int, int], ...] = ()
     prior_mean: np.ndarray | None = field(default=None)
     prior_std: np.ndarray | None = field(default=None)
+    whole_record: np.ndarray | None = field(default=None)
+    fd_step: np.ndarray | None = field(default=None)
 
     def __post_init__(self):
         n = len(self.names)
@@ -57,10 +67,18 @@ class GNParameters:
         std = 0.5 * bound if self.prior_std is None else np.asarray(self.prior_std, float)
         if mean.shape != (n,) or std.shape != (n,) or np.any(~(std > 0)):
             raise ValueError("GNParameters: prior_mean/prior_std must be (n,) with std > 0")
+        whole = (
+            np.zeros(n, bool) if self.whole_record is None else np.asarray(self.whole_record, bool)
+        )
+        step = np.full(n, np.nan) if self.fd_step is None else np.asarray(self.fd_step, float)
+        if whole.shape != (n,) or step.shape != (n,) or np.any(step <= 0):
+            raise ValueError("GNParameters: whole_record/fd_step must be (n,), fd_step > 0")
         for i, j in self.pairs:
             if not (0 <= i < n and 0 <= j < n and i != j):
                 raise ValueError(f"GNParameters: bad pair ({i}, {j}) for {n} parameters")
-        for name, a in (*arrays.items(), ("span", span), ("prior_mean", mean), ("prior_std", std)):
+        extra = (("whole_record", whole), ("fd_step", step))
+        for name, a in (*arrays.items(), ("span", span), ("prior_mean", mean), ("prior_std", std),
+                        *extra):  # fmt: skip
             a.setflags(write=False)
             object.__setattr__(self, name, a)
         object.__setattr__(self, "names", tuple(self.names))
@@ -86,8 +104,22 @@ class GNParameters:
         )
 
     def indices_of_spans(self, spans) -> np.ndarray:
-        """Indices of the parameters whose span is in ``spans`` (sorted)."""
-        return np.flatnonzero(np.isin(self.span, np.asarray(list(spans), dtype=int)))
+        """Indices of the parameters whose span is in ``spans`` (sorted), not those that act on
+        the whole record."""
+        inside = np.isin(self.span, np.asarray(list(spans), dtype=int))
+        return np.flatnonzero(inside & ~self.whole_record)
+
+    def window_free(self, spans) -> np.ndarray:
+        """The free parameters of a window over ``spans``: those of the spans and every
+        parameter that acts on the whole record (sorted)."""
+        return np.flatnonzero(
+            np.isin(self.span, np.asarray(list(spans), dtype=int)) | self.whole_record
+        )
+
+    @property
+    def spans(self) -> list[int]:
+        """The spans of the parameters that belong to one (sorted)."""
+        return sorted(set(self.span[~self.whole_record].tolist()))
 
     def clip(self, theta: np.ndarray) -> np.ndarray:
         """``theta`` clipped to the bounds (m)."""
@@ -104,7 +136,13 @@ class GNParameters:
             "pairs": [list(p) for p in self.pairs],
             "prior_mean": self.prior_mean.tolist(),
             "prior_std": self.prior_std.tolist(),
-        }
+            # only when used: the journal keys of runs without them stay as they were
+            **(
+                {"whole_record": self.whole_record.tolist(),
+                 "fd_step": [None if np.isnan(h) else h for h in self.fd_step.tolist()]}
+                if self.whole_record.any() or np.isfinite(self.fd_step).any() else {}
+            ),
+        }  # fmt: skip
 
 
 def twin_pairs(names) -> tuple[tuple[int, int], ...]:

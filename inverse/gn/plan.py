@@ -74,7 +74,7 @@ class GNStep:
 def gn_steps(problem: GNProblem, cfg: GNConfig) -> list[GNStep]:
     """The steps of a run of ``problem`` with ``cfg``, in order."""
     par, obs = problem.parameters, problem.observations
-    plan = windows_of(sorted(set(par.span.tolist())), cfg.window_size, cfg.window_overlap)
+    plan = windows_of(par.spans, cfg.window_size, cfg.window_overlap)
     every = tuple(sorted({s for w in plan for s in w}))
     steps = []
     if cfg.static_first and obs.dynamic and any(not o.dynamic for o in obs.observations):

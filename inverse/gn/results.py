@@ -98,6 +98,10 @@ class GNResult:
     # and wall time of each phase (descent, swaps, multistart, polish, posterior), chi2/nu
     # before and after; the stage table of the result file
     steps: list[dict] = field(default_factory=list)
+    # the whitened Jacobian at the solution, (n_data, free parameters then nuisances), and the
+    # indices of those free parameters: what a linearised sensitivity of the estimate needs
+    jacobian_w: np.ndarray | None = None
+    free: np.ndarray | None = None
 
     @property
     def std(self) -> np.ndarray:
@@ -182,4 +186,6 @@ def gn_result(
         objective,
         stop_reason,
         curvature,
+        jacobian_w=np.asarray(J, dtype=float),
+        free=np.asarray(free, dtype=int),
     )

@@ -1,5 +1,6 @@
 """A window's variables and evaluations: the problem, an evaluated point, the full runs and the
-finite-difference Jacobian columns (restarted before the parameter, truncated after it)."""
+finite-difference Jacobian columns (restarted before the parameter, truncated after it; a
+parameter that acts on the whole record: a full run)."""
 
 from __future__ import annotations
 
@@ -96,11 +97,12 @@ class WindowBase:
         par, obs, cfg = self.p.parameters, self.p.observations, self.cfg
         reqs, steps = [], []
         for i in free:
-            h = cfg.fd_step if s.theta[i] + cfg.fd_step <= par.upper[i] else -cfg.fd_step
+            step = cfg.fd_step if np.isnan(par.fd_step[i]) else float(par.fd_step[i])
+            h = step if s.theta[i] + step <= par.upper[i] else -step
             th = s.theta.copy()
             th[i] += h
             restart = stop = None
-            if not self.static:
+            if not self.static and not par.whole_record[i]:  # else a full run
                 if cfg.column_margin is not None:
                     x_at = par.x[i]
                     if cfg.restart_per == "span":

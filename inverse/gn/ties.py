@@ -72,6 +72,8 @@ def pair_tie(par: GNParameters, theta: np.ndarray) -> PairTie:
     reduced = GNParameters(
         tuple(names), np.array(lo), np.array(hi), np.array(span), np.array(x),
         prior_mean=np.array(mu), prior_std=np.array(sd),
+        whole_record=np.array([bool(par.whole_record[g[0]]) for g in groups]),
+        fd_step=np.array([float(np.min(par.fd_step[g])) for g in groups]),
     )  # fmt: skip
     means = (T.T @ theta) / T.sum(axis=0)
     base = theta - T @ means

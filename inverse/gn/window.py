@@ -158,7 +158,7 @@ def solve_window(
     """
     cfg = config or GNConfig()
     par = problem.parameters
-    free = par.indices_of_spans(spans)
+    free = par.window_free(spans)
     if free.size == 0:
         raise UserError(f"window {tuple(spans)}: holds no parameter")
     ev = _as_replaying(evaluator, journal)

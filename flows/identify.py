@@ -209,8 +209,9 @@ def identify_flow(
     out : result netCDF (the resume journal is written beside it).
     batch_timeout : s a BO batch may take on the MPI ranks before it fails (None = no limit).
     max_evaluations : stop cleanly after this many evaluations (replayed ones included; BO).
-    gn_options : GN only: ``force_std`` (N, raw force noise of records that do not say) and
-        ``survey_std`` (m, default std of survey points).
+    gn_options : GN only: ``force_std`` (N, raw force noise of records that do not say),
+        ``survey_std`` (m, default std of survey points) and ``bias`` (the linearised bias of
+        every uncalibrated global parameter, :mod:`problem.global_bias`).
     """
     if batch_timeout is not None and not batch_timeout > 0:
         raise UserError(f"identify_flow: batch_timeout: must be > 0 s or null, got {batch_timeout}")

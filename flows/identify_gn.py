@@ -38,7 +38,8 @@ STEP_RETRIES = 2
     persist_result=False,
 )
 def prepare_gn(spec: dict, gn_options: dict | None = None) -> GNSetup:
-    """The GN problem of ``spec`` (``gn_options``: ``force_std`` N, ``survey_std`` m)."""
+    """The GN problem of ``spec`` (``gn_options``: ``force_std`` N, ``survey_std`` m,
+    ``bias``)."""
     gn = build_gn(spec, **(gn_options or {}))
     obs = gn.problem.observations
     get_run_logger().info(

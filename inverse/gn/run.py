@@ -172,7 +172,12 @@ class GNRun:
                 "swaps_accepted": w.swaps_accepted,
                 "stop_reason": w.stop_reason,
                 "changed": [par.names[i] for i in moved],
-                "max_change_m": float(np.max(np.abs(w.theta - theta_start))) if moved.size else 0,
+                # the geometry's (a parameter acting on the whole record has its own units)
+                "max_change_m": float(
+                    np.max(np.abs(w.theta - theta_start)[~par.whole_record], initial=0.0)
+                )
+                if moved.size
+                else 0,
             }
             self.windows.append(w)
             if step.stage != "static":  # the static data have no nuisances of the records

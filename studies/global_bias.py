@@ -1,7 +1,7 @@
 """The linearised bias of a global parameter against a refit with that parameter moved by a
-fraction of its prior std (ca220-small, span 3's droppers, seed 3).
+fraction of its prior std (ca220-small, span 3's droppers drawn with ``--seed``).
 
-    python -m studies.global_bias [--name mass.0] [--fraction 1.0] [--work DIR]
+    python -m studies.global_bias [--name mass.0] [--fraction 1.0] [--seed 3] [--work DIR]
 
 One record made with the standard case (noise-free force weighted as 2 N raw noise, survey of
 both contact wires at every dropper, 1 mm, exact), identified with a reduced Gauss-Newton config
@@ -106,6 +106,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--name", default="mass.0")
     ap.add_argument("--fraction", type=float, default=1.0, help="of the prior std")
+    ap.add_argument("--seed", type=int, default=3, help="of the as-built droppers")
     ap.add_argument("--work", default="out/study-global-bias")
     ap.add_argument(
         "--full-columns", action="store_true",
@@ -118,8 +119,9 @@ def main(argv=None) -> None:
     common = ["--f-max", str(F_MAX_HZ), "--cache-dir", str(cache)]
     ref = work / "ref.nc"
     if not ref.exists():
-        argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3", "--survey"]
-        argv += ["droppers", "--survey-std", "1e-3", "--survey-exact", "--out", str(ref)]
+        argv = ["synth", "ca220-small", "--seed", str(a.seed), "--dropper-spans", "3:3"]
+        argv += ["--survey", "droppers", "--survey-std", "1e-3", "--survey-exact"]
+        argv += ["--out", str(ref)]
         assert cli([*argv, *common]) == 0
     cfg = work / "gn.toml"
     cfg.write_text(CONFIG + ("column_margin = 1000.0\n" if a.full_columns else ""))

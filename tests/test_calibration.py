@@ -194,6 +194,7 @@ def test_forward_runs_a_candidate_with_its_pantograph_and_never_restarts_it(fe_r
     from dataclasses import replace
 
     from fem.dynamics import simulate
+    from fem.run_settings import RunSettings
     from inverse.evaluator import EvalRequest
     from problem.forward import make_forward
     from problem.identification import build_problem
@@ -214,7 +215,7 @@ def test_forward_runs_a_candidate_with_its_pantograph_and_never_restarts_it(fe_r
     s = fwd.setup
     case = replace(s.case, pantograph=with_globals(s.case.pantograph, {"mass.0": 7.12 * 1.15}))
     static = fwd.static_state(fwd.full_theta(geo))
-    run = simulate(replace(s.model, case=case), static, s.basis, n_modes=s.n_modes,
+    run = simulate(replace(s.model, case=case), static, s.basis, RunSettings(n_modes=s.n_modes),
                    basis_static=s.nominal)  # fmt: skip
     assert np.max(np.abs(heavy.force - fwd.force(run))) < 1e-9  # N
     assert np.sqrt(np.mean((heavy.force - zero.force) ** 2)) > 0.5  # N: the head mass matters

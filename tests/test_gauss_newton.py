@@ -577,14 +577,14 @@ def test_a_descent_with_grown_damping_tries_the_gauss_newton_step_before_it_stop
     real_trial = Window.trial
     seen = []
 
-    def trial(self, s, J, lam, stats):
+    def trial(self, s, J, lam, stats, rejections=0):
         seen.append(lam)
         if len(seen) == 1:  # an accepted step after which the damping has grown
-            t, _, stalled = real_trial(self, s, J, lam, stats)
+            t, _, stalled = real_trial(self, s, J, lam, stats, rejections)
             return t, 100 * cfg.lambda0, stalled
         if lam > cfg.lambda0:
             return s, lam, "ftol"  # predicted too little at this damping
-        return real_trial(self, s, J, lam, stats)
+        return real_trial(self, s, J, lam, stats, rejections)
 
     monkeypatch.setattr(Window, "trial", trial)
     res = identify_gn(GNProblem(par, ObservationSet([obs])), SerialEvaluator(toy), config=cfg)

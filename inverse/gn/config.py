@@ -17,8 +17,10 @@ __all__ = ["GN_REVISION", "USER_OPTIONS", "GNConfig", "options_help"]
 # 4: the damping follows a trust radius with MINPACK's updates; 5: multistart
 # starts ranked by the Phi predicted after refitting the swapped candidate; 6: a
 # descent whose damping has grown tries the Gauss-Newton step (lambda0) before it stops; 7:
-# the multistart trigger looks at each data block's chi2, not at chi2 pooled over all blocks
-GN_REVISION = 7
+# the multistart trigger looks at each data block's chi2, not at chi2 pooled over all blocks;
+# 8: Broyden updates of the Jacobian between fresh ones (jacobian_updates), no Jacobian after a
+# multistart descent's last step
+GN_REVISION = 8
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,12 @@ class GNConfig:
         column's run restarts from the incumbent's saved state (causality); None = full runs.
         20 m: within 2.4 % of full-run central differences on ca220-small (a dropper's static
         change spills upstream over its span).
+    jacobian_updates : Broyden rank-one updates of the Jacobian after accepted steps before a
+        fresh one (:func:`inverse.gn.descent.broyden_update`; a step's full run is its only
+        cost). An update follows a step whose gain ratio is at least 0.75; a poorer step, a
+        rejected or a stalled trial with an updated Jacobian, and the end of every descent take
+        a fresh Jacobian, so the swaps, the polish and the posterior see fresh ones. 0 = a fresh
+        Jacobian after every step.
     max_swap_rounds : rounds of the twin-wire swap trial per window when a descent stalls
         (0 = no swaps, no multistarts).
     multistart_starts, multistart_chi2 : when no swap lowers Phi and the data misfit (some
@@ -101,6 +109,7 @@ class GNConfig:
     static_first: bool = True
     pair_means_first: bool = False
     column_margin: float | None = 20.0
+    jacobian_updates: int = 0
     max_swap_rounds: int = 6
     multistart_starts: int = 3
     multistart_chi2: float = 2.0
@@ -137,8 +146,9 @@ class GNConfig:
         )
         need(self.multistart_chi2 >= 0, "multistart_chi2", ">= 0")
         for key in (
-            "max_iterations", "max_swap_rounds", "multistart_starts", "multistart_iterations",
-            "polish_directions", "polish_rounds", "curvature_directions", "hessian_max_variables",
+            "max_iterations", "jacobian_updates", "max_swap_rounds", "multistart_starts",
+            "multistart_iterations", "polish_directions", "polish_rounds",
+            "curvature_directions", "hessian_max_variables",
         ):  # fmt: skip
             v = getattr(self, key)
             need(isinstance(v, int) and v >= 0, key, "an integer >= 0")
@@ -192,6 +202,8 @@ USER_OPTIONS = {
     "alone and no survey",
     "column_margin": "m before a parameter's span where its Jacobian column restarts (20); "
     "null = full runs, to check restarted columns",
+    "jacobian_updates": "Broyden updates of the Jacobian between fresh ones (0); each saves "
+    "one Jacobian batch, a fresh one is taken after a poor step and at a descent's end",
     "max_swap_rounds": "twin-wire swap rounds per window (6); 0 = no swaps, no multistarts",
     "multistart_starts": "short descents from swap candidates while a block misfits (3); "
     "0 = off, more for a start far off",

@@ -1,18 +1,63 @@
 """The trust-radius descent of a window: projected Levenberg-Marquardt steps on the free
-variables, the damping following a trust radius (MINPACK's updates)."""
+variables, the damping following a trust radius (MINPACK's updates), and the Jacobian between
+steps: fresh (one batch of finite-difference columns) or updated by Broyden's rank-one secant
+update from the step just taken (one full run, already made)."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from inverse.gn.state import State, WindowBase
 
-__all__ = ["MAX_REJECTIONS", "Descent", "parabola_shrink"]
+__all__ = [
+    "MAX_REJECTIONS",
+    "UPDATE_MIN_GAIN",
+    "Descent",
+    "Linearisation",
+    "broyden_update",
+    "parabola_shrink",
+]
 
 # consecutive rejected trial steps before a descent stops ("no_decrease"): with the trust
 # radius shrinking to the parabola's minimum (0.1-0.5 of the step) after each, 8 rejections
 # shorten a step by at least 2^8
 MAX_REJECTIONS = 8
+
+# least gain ratio (actual / predicted decrease) of a step after which the Jacobian is updated
+# rather than recomputed: a step the linear model predicted well (rho >= 0.75 also widens the
+# trust radius)
+UPDATE_MIN_GAIN = 0.75
+
+
+def broyden_update(
+    jacobian_w: np.ndarray, dz: np.ndarray, dr: np.ndarray, scale: np.ndarray
+) -> np.ndarray:
+    """Broyden's ("good") rank-one update of a whitened Jacobian after a step ``dz`` (in the
+    variables' units) that changed the whitened residual by ``dr``: the least change of J, in
+    the metric of the prior-scaled variables ``dz / scale``, with ``J_new dz = dr``."""
+    w = np.asarray(dz, dtype=float) / np.asarray(scale, dtype=float) ** 2
+    norm = float(dz @ w)
+    if not norm > 0:
+        return jacobian_w
+    return jacobian_w + np.outer(dr - jacobian_w @ dz, w) / norm
+
+
+@dataclass
+class Linearisation:
+    """A window's Jacobian at its current state and how it was obtained.
+
+    jacobian_w : (n_data, n_free + n_nuisance) whitened Jacobian. updates : Broyden updates
+    since the last fresh (finite-difference) Jacobian; 0 = fresh.
+    """
+
+    jacobian_w: np.ndarray
+    updates: int = 0
+
+    @property
+    def fresh(self) -> bool:
+        return self.updates == 0
 
 
 def parabola_shrink(slope: float, phi0: float, phi1: float) -> float:
@@ -87,12 +132,34 @@ class Descent(WindowBase):
         """Smallest decrease of Phi worth another step at ``s``."""
         return max(self.cfg.ftol * s.objective, self.cfg.chi2_tol)
 
-    def trial(self, s: State, J: np.ndarray, lam: float, stats: dict):
+    def fresh_jacobian(self, s: State, stats: dict) -> Linearisation:
+        """The finite-difference Jacobian at ``s`` (one batch of columns)."""
+        stats["iterations"] += 1
+        return Linearisation(self.jacobian(s))
+
+    def after_step(
+        self, s: State, t: State, lin: Linearisation, rho: float, stats: dict
+    ) -> Linearisation:
+        """The Jacobian at ``t`` after the accepted step ``s -> t`` with gain ratio ``rho``:
+        Broyden-updated from ``lin`` while ``rho >= UPDATE_MIN_GAIN`` and fewer than
+        ``GNConfig.jacobian_updates`` updates followed the last fresh one; else fresh. The
+        nuisance columns are analytic: recomputed at ``t``, not updated."""
+        if not (lin.updates < self.cfg.jacobian_updates and rho >= UPDATE_MIN_GAIN):
+            return self.fresh_jacobian(t, stats)
+        stats["jacobian_updates"] = stats.get("jacobian_updates", 0) + 1
+        J = broyden_update(
+            lin.jacobian_w, self.z_of(t) - self.z_of(s), t.residual_w - s.residual_w, self.scale
+        )
+        obs = self.p.observations
+        J[:, self.free.size :] = obs.whiten(obs.nuisance_jacobian(t.result, t.nuisance))
+        return Linearisation(J, lin.updates + 1)
+
+    def trial(self, s: State, J: np.ndarray, lam: float, stats: dict, rejections: int = 0):
         """Damped steps from ``s`` until one lowers Phi: ``(state, lam, stalled)``.
 
         ``stalled`` is None with an accepted state, else why no step was taken: ``"xtol"``
         (step too short), ``"ftol"`` (predicted decrease too small), ``"no_decrease"``
-        (:data:`MAX_REJECTIONS` trial runs in a row did not lower Phi).
+        (``rejections`` trial runs in a row did not lower Phi; 0 = :data:`MAX_REJECTIONS`).
 
         The damping follows a trust radius, as MINPACK's ``lmder`` does (Moré 1978): after a
         step whose gain ratio rho (actual / predicted decrease) is at least 0.75 the radius
@@ -103,7 +170,7 @@ class Descent(WindowBase):
         average to reach a step the forward accepts.
         """
         steps = self._steps(s, J)
-        for _ in range(MAX_REJECTIONS):
+        for _ in range(rejections or MAX_REJECTIONS):
             dz, predicted, slope = steps(lam)
             if self.length(dz) < self.cfg.xtol:
                 return s, lam, "xtol"

@@ -115,16 +115,21 @@ class Globalisation(Descent):
         best = None
         for t in starts:
             stats["multistarts"] += 1
-            J = self.jacobian(t)
-            stats["iterations"] += 1
+            lin = self.fresh_jacobian(t, stats)
             lam = lam0
-            for _ in range(self.cfg.multistart_iterations):
-                u, lam, stalled = self.trial(t, J, lam, stats)
+            steps = 0
+            while steps < self.cfg.multistart_iterations:
+                before = lam
+                u, lam, stalled = self.trial(t, lin.jacobian_w, lam, stats, 0 if lin.fresh else 1)
+                if stalled and not lin.fresh:  # believed only with a fresh Jacobian
+                    lin, lam = self.fresh_jacobian(t, stats), before
+                    continue
                 if stalled:
                     break
+                steps += 1
+                if steps < self.cfg.multistart_iterations:
+                    lin = self.after_step(t, u, lin, stats["history"][-1]["rho"], stats)
                 t = u
-                J = self.jacobian(t)
-                stats["iterations"] += 1
             if best is None or t.objective < best.objective:
                 best = t
         return best if best is not None and best.objective < self.kept_below(s) else None

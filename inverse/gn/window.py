@@ -65,38 +65,15 @@ class Window(Globalisation, WindowPosterior):
             "polish_moves": 0,
             "history": [],
         }
-        J = self.jacobian(s)
-        stats["iterations"] += 1
+        lin = self.fresh_jacobian(s, stats)
         lam = cfg.lambda0
         # the damping after the last accepted step: where a new descent of this window (after
         # a swap, from a multistart) begins; from lambda0 each began with 2-3 rejected trials
         lam_ok = cfg.lambda0
         swap_rounds = 0
-        steps = 0  # accepted steps of the main descent (multistart descents not counted)
         while True:
-            stalled = None
-            while stalled is None:
-                if steps >= cfg.max_iterations:
-                    stalled = "max_iterations"
-                    break
-                t, lam, stalled = self.trial(s, J, lam, stats)
-                if stalled and lam > cfg.lambda0:
-                    # the trust radius had shrunk (after steps the linear model mispredicted):
-                    # before stopping, one more trial from lambda0, the Gauss-Newton step
-                    # (ca220-small seed 2 had stopped at Phi 2955 with lambda 3.75 after gains
-                    # of 0.1; a fresh window solve from that point reached Phi 115)
-                    t, lam, stalled = self.trial(s, J, cfg.lambda0, stats)
-                if stalled:
-                    break
-                lam_ok = lam
-                steps += 1
-                decrease = s.objective - t.objective
-                s = t
-                J = self.jacobian(s)  # also the posterior's, if this is the solution
-                stats["iterations"] += 1
-                if decrease < self.enough(s) and lam <= cfg.lambda0:
-                    stalled = "ftol"  # a small gain with a short step goes on to that trial
-            reason = stalled
+            s, lin, lam, lam_ok, reason = self.descend(s, lin, lam, lam_ok, stats)
+            J = lin.jacobian_w
             # a descent that used its steps while the data are still misfit is crawling in a
             # wrong basin (twin wires exchanged): that is what the swaps are for
             crawling = reason == "max_iterations" and self.misfits(s)
@@ -113,14 +90,53 @@ class Window(Globalisation, WindowPosterior):
                 break
             stats["swaps_accepted"] += 1
             s = swapped
-            J = self.jacobian(s)
-            stats["iterations"] += 1
-            lam = lam_ok
-            steps = 0  # a new descent from the swapped state, with its own step budget
+            lin = self.fresh_jacobian(s, stats)
+            lam = lam_ok  # a new descent from the swapped state, with its own step budget
         with self.ev.in_phase("polish"):
             s, J = self.polish(s, J, stats)
         stats["stop_reason"] = reason
         return s, J, stats
+
+    def descend(self, s: State, lin, lam: float, lam_ok: float, stats: dict):
+        """Accepted steps from ``s`` until the descent stalls or used ``max_iterations``:
+        ``(state, linearisation, lam, lam_ok, reason)``, the Jacobian fresh at the end (the
+        swaps, the polish and the posterior use it).
+
+        A stall is only believed with a fresh Jacobian: a step from an updated one that is
+        rejected (one trial) or too small recomputes the Jacobian and tries again."""
+        cfg = self.cfg
+        steps = 0
+        while True:
+            if steps >= cfg.max_iterations:
+                reason = "max_iterations"
+                break
+            before = lam
+            t, lam, stalled = self.trial(s, lin.jacobian_w, lam, stats, 0 if lin.fresh else 1)
+            if stalled and not lin.fresh:
+                lin, lam = self.fresh_jacobian(s, stats), before
+                continue
+            if stalled and lam > cfg.lambda0:
+                # the trust radius had shrunk (after steps the linear model mispredicted):
+                # before stopping, one more trial from lambda0, the Gauss-Newton step
+                # (ca220-small seed 2 had stopped at Phi 2955 with lambda 3.75 after gains
+                # of 0.1; a fresh window solve from that point reached Phi 115)
+                t, lam, stalled = self.trial(s, lin.jacobian_w, cfg.lambda0, stats)
+            if stalled:
+                reason = stalled
+                break
+            lam_ok = lam
+            steps += 1
+            small = s.objective - t.objective < self.enough(t) and lam <= cfg.lambda0
+            rho = stats["history"][-1]["rho"]
+            # a small gain with a short step goes on to the swaps, with a fresh Jacobian
+            lin = self.fresh_jacobian(t, stats) if small else self.after_step(s, t, lin, rho, stats)
+            s = t
+            if small:
+                reason = "ftol"
+                break
+        if not lin.fresh:
+            lin = self.fresh_jacobian(s, stats)
+        return s, lin, lam, lam_ok, reason
 
 
 def _as_replaying(evaluator: Evaluator, journal: Journal | None) -> ReplayingEvaluator:

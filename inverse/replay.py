@@ -14,7 +14,14 @@ nonzero differences, so the range usually starts near the record's beginning; th
 the truncated tail and the binary encoding, about half of decimal text.)
 
 Counts: ``full_runs`` (time simulations from the start), ``restarted_runs`` (from a saved state
-at ``restart_x``, e.g. Jacobian columns), ``static_solves`` (static-only requests), ``replayed``.
+at ``restart_x``, e.g. Jacobian columns), ``static_solves`` (static-only requests), ``replayed``,
+``carried`` (see below).
+
+Carried results: the forward is deterministic, so a request equal to one of the last
+:data:`CARRIED` evaluations of the previous journals (a step of a Gauss-Newton run starts where
+the previous step ended: its start point and first Jacobian are the previous step's last ones,
+seen through other low-pass filters) is answered with that result, journaled with a
+``carried`` mark and counted as ``carried``, not as a simulation.
 """
 
 from __future__ import annotations
@@ -35,6 +42,7 @@ from inverse.store import Journal, as_float_list
 __all__ = ["EvaluationCounts", "ReplayingEvaluator", "decode_standalone", "replay_batch"]
 
 _RECENT = 8  # evaluated points kept as bases for the diff encoding
+CARRIED = 128  # results kept across journals for equal requests (a window's last Jacobian)
 
 
 def replay_batch(
@@ -75,17 +83,20 @@ def replay_batch(
     return out, todo, rows
 
 
-COUNT_KINDS = ("full_runs", "restarted_runs", "static_solves", "replayed")  # the fields below
+# the fields below
+COUNT_KINDS = ("full_runs", "restarted_runs", "static_solves", "replayed", "carried")
 
 
 @dataclass
 class EvaluationCounts:
-    """Evaluations of a run by kind (replayed ones are counted in their kind too)."""
+    """Evaluations of a run by kind (replayed ones are counted in their kind too; carried ones,
+    answered by an equal earlier request, only as ``carried``)."""
 
     full_runs: int = 0
     restarted_runs: int = 0
     static_solves: int = 0
     replayed: int = 0
+    carried: int = 0
 
     @property
     def simulations(self) -> int:
@@ -98,6 +109,7 @@ class EvaluationCounts:
             "restarted_runs": self.restarted_runs,
             "static_solves": self.static_solves,
             "replayed": self.replayed,
+            "carried": self.carried,
             "simulations": self.simulations,
         }
 
@@ -148,6 +160,12 @@ def _key(theta) -> bytes:
     return np.ascontiguousarray(theta, dtype=float).tobytes()
 
 
+def _request_key(req: EvalRequest) -> tuple:
+    """What a forward result depends on (the forward being fixed): equal keys, equal results."""
+    inc = None if req.incumbent is None else _key(req.incumbent)
+    return (_key(req.theta), req.restart_x, inc, req.stop_x, bool(req.static_only), req.jacobian)
+
+
 class ReplayingEvaluator:
     """Wraps an :class:`~inverse.evaluator.Evaluator`; journals, replays and counts.
 
@@ -163,6 +181,7 @@ class ReplayingEvaluator:
         self.phase = "descent"
         self.by_phase: dict[str, EvaluationCounts] = {}
         self.phase_time: dict[str, float] = {}
+        self._carry: OrderedDict[tuple, ForwardResult] = OrderedDict()
         self.use_journal(journal)
 
     @contextlib.contextmanager
@@ -191,8 +210,11 @@ class ReplayingEvaluator:
         self._next = 0
         self._recent: OrderedDict[bytes, tuple[int, ForwardResult]] = OrderedDict()
 
-    def _count(self, req: EvalRequest, replayed: bool) -> None:
+    def _count(self, req: EvalRequest, replayed: bool, carried: bool = False) -> None:
         for c in (self.counts, self.by_phase.setdefault(self.phase, EvaluationCounts())):
+            if carried:  # neither simulated nor replayed: an earlier result
+                c.carried += 1
+                continue
             if req.static_only:
                 c.static_solves += 1
             elif req.restart_x is not None:
@@ -230,6 +252,8 @@ class ReplayingEvaluator:
         }
         if base is not None:
             rec["base"] = base[0]
+        if res.info.get("carried"):
+            rec["carried"] = True
         return rec
 
     def _replay(self, rec: dict) -> ForwardResult:
@@ -244,7 +268,10 @@ class ReplayingEvaluator:
             k: _decode(v, None if bres is None else bres.observables.get(k))
             for k, v in rec.get("observables", {}).items()
         }
-        return ForwardResult(force, float(rec["wall_time"]), dict(rec.get("info", {})), obs)
+        info = dict(rec.get("info", {}))
+        if rec.get("carried"):
+            info["carried"] = True
+        return ForwardResult(force, float(rec["wall_time"]), info, obs)
 
     def _replayed(self, rec: dict, req: EvalRequest) -> ForwardResult:
         if not np.array_equal(np.asarray(rec["theta"]), np.asarray(req.theta, float)):
@@ -255,18 +282,41 @@ class ReplayingEvaluator:
             )
         return self._replay(rec)
 
+    def _compute(self, requests: list[EvalRequest]) -> list[ForwardResult]:
+        """Results of ``requests``: carried where an equal request was evaluated recently
+        (marked ``info["carried"]``), the others from the evaluator in one batch."""
+        out: list[ForwardResult | None] = []
+        todo = []
+        for j, req in enumerate(requests):
+            got = self._carry.get(_request_key(req))
+            if got is None:
+                todo.append(j)
+                out.append(None)
+            else:
+                out.append(ForwardResult(got.force, 0.0, {**got.info, "carried": True},
+                                         got.observables))  # fmt: skip
+        if todo:
+            for j, res in zip(todo, self.evaluator.map([requests[j] for j in todo]), strict=True):
+                out[j] = res
+        return out
+
     def map(self, requests: Sequence[EvalRequest]) -> list[ForwardResult]:
         t0 = time.perf_counter()
         out, todo, _ = replay_batch(
-            self.journal, self._next, requests, self._replayed, self.evaluator.map, self._record
+            self.journal, self._next, requests, self._replayed, self._compute, self._record
         )
         elapsed = time.perf_counter() - t0
         self.phase_time[self.phase] = self.phase_time.get(self.phase, 0.0) + elapsed
         computed = set(todo)
         for j, req in enumerate(requests):
-            self._count(req, replayed=j not in computed)
+            self._count(req, replayed=j not in computed, carried=bool(out[j].info.get("carried")))
         for j, req in enumerate(requests):
             self._remember(self._next + j, req, out[j])
+            key = _request_key(req)
+            self._carry[key] = out[j]
+            self._carry.move_to_end(key)
+        while len(self._carry) > CARRIED:
+            self._carry.popitem(last=False)
         self.wall_time += sum(r.wall_time for r in out)
         self._next += len(requests)
         return out

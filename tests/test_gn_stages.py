@@ -53,3 +53,28 @@ def test_the_stage_table_adds_up_and_survives_a_resume(tmp_path):
     assert [s["counts"]["replayed"] for s in again.steps] == [
         s["counts"]["simulations"] + s["counts"]["static_solves"] for s in again.steps
     ]
+
+
+def test_a_step_starts_on_the_previous_steps_results_carried_not_simulated(monkeypatch):
+    """The forward is deterministic: a continuation step's start point and first Jacobian are
+    the previous step's last evaluations, carried (not simulated); without the carry the run
+    takes the same path bit for bit and simulates exactly those again."""
+    import inverse.replay
+
+    prob, (par, x, pts) = _problem()
+    cfg = gn_run_config({"gn": {**CFG["gn"], "window_size": "all"}})
+    carried = identify_gn(prob, SerialEvaluator(CausalToy(par, x, survey_points=pts)), config=cfg)
+    monkeypatch.setattr(inverse.replay, "CARRIED", 0)
+    plain = identify_gn(prob, SerialEvaluator(CausalToy(par, x, survey_points=pts)), config=cfg)
+    np.testing.assert_array_equal(carried.theta, plain.theta)
+    np.testing.assert_array_equal(carried.std, plain.std)
+    c, p = carried.counts.to_dict(), plain.counts.to_dict()
+    assert p["carried"] == 0 and c["carried"] > 0
+    assert (
+        p["simulations"] + p["static_solves"]
+        == c["simulations"] + c["static_solves"] + c["carried"]
+    )
+    dynamic = [s for s in carried.steps if s["stage"] in ("lowpass", "all")]
+    assert len(dynamic) >= 2
+    for s in dynamic[1:]:  # the start point and one column per parameter
+        assert s["counts"]["carried"] >= 1 + len(par), s["label"]

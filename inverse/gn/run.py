@@ -206,7 +206,9 @@ class GNRun:
             cov_free, objective = j.covariance, j.objective
             free, curvature = np.arange(len(self.problem.parameters)), j.curvature
         c = self.ev.counts
-        counts = EvaluationCounts(c.full_runs, c.restarted_runs, c.static_solves, c.replayed)
+        counts = EvaluationCounts(
+            c.full_runs, c.restarted_runs, c.static_solves, c.replayed, c.carried
+        )
         res = gn_result(
             self.problem, self.cfg, self.theta, self.nuisance, list(self.windows),
             (J, residual_w, difference, cov_free, objective, free), counts, last.stop_reason,

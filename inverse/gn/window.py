@@ -150,7 +150,7 @@ def _counts_since(ev: ReplayingEvaluator, before: dict) -> EvaluationCounts:
     return EvaluationCounts(
         **{
             k: now[k] - before[k]
-            for k in ("full_runs", "restarted_runs", "static_solves", "replayed")
+            for k in ("full_runs", "restarted_runs", "static_solves", "replayed", "carried")
         }
     )
 

@@ -119,6 +119,11 @@ def read_result(path: str | Path, truth: str | None = None) -> IdentificationRes
     return res
 
 
+def _count(ds, name: str, i: int) -> int:
+    """Entry ``i`` of a count variable; 0 where a result file predates that kind (carried)."""
+    return int(ds[name].values[i]) if name in ds else 0
+
+
 def _read_gn(ds, res: IdentificationResult) -> None:
     nu = ds.nu.values
     limit = ds.chi2_per_nu_limit.values if "chi2_per_nu_limit" in ds else chi2_limit_per_nu(nu)
@@ -139,7 +144,7 @@ def _read_gn(ds, res: IdentificationResult) -> None:
             if "phase_step" in ds:
                 for j in np.flatnonzero(ds.phase_step.values == i):
                     phases[str(ds.phase_name.values[j])] = {
-                        **{k: int(ds[f"phase_{k}"].values[j]) for k in keys},
+                        **{k: _count(ds, f"phase_{k}", j) for k in keys},
                         "wall_time": float(ds.phase_wall_time.values[j]),
                     }
             res.steps.append(
@@ -147,7 +152,7 @@ def _read_gn(ds, res: IdentificationResult) -> None:
                  "chi2_before": float(ds.step_chi2_before.values[i]),
                  "chi2_after": float(ds.step_chi2_after.values[i]),
                  "wall_time": float(ds.step_wall_time.values[i]),
-                 **{k: int(ds[f"step_{k}"].values[i]) for k in keys}, "phases": phases}
+                 **{k: _count(ds, f"step_{k}", i) for k in keys}, "phases": phases}
             )  # fmt: skip
     _read_globals(ds, res)
     spec = json.loads(ds.attrs.get("spec", "{}") or "{}")
@@ -300,18 +305,19 @@ def report_text(res: IdentificationResult) -> str:
     if res.steps:
         lines.append(
             f"  {'step':<24}{'phase':<12}{'full':>6}{'restarted':>10}{'static':>8}"
-            f"{'replayed':>9}{'wall (s)':>10}{'chi2 before':>13}{'chi2 after':>12}"
+            f"{'replayed':>9}{'carried':>8}{'wall (s)':>10}{'chi2 before':>13}{'chi2 after':>12}"
         )
         for r in res.steps:
             lines.append(
                 f"  {r['label'][:23]:<24}{'(all)':<12}{r['full_runs']:>6}{r['restarted_runs']:>10}"
-                f"{r['static_solves']:>8}{r['replayed']:>9}{r['wall_time']:>10.1f}"
+                f"{r['static_solves']:>8}{r['replayed']:>9}{r['carried']:>8}{r['wall_time']:>10.1f}"
                 f"{r['chi2_before']:>13.5g}{r['chi2_after']:>12.5g}"
             )
             for ph, c in r["phases"].items():
                 lines.append(
                     f"  {'':<24}{ph:<12}{c['full_runs']:>6}{c['restarted_runs']:>10}"
-                    f"{c['static_solves']:>8}{c['replayed']:>9}{c['wall_time']:>10.1f}"
+                    f"{c['static_solves']:>8}{c['replayed']:>9}{c['carried']:>8}"
+                    f"{c['wall_time']:>10.1f}"
                 )
     if res.error_history is not None:
         sims, err = res.error_history

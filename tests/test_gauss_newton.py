@@ -206,8 +206,9 @@ def test_interrupted_run_replays_its_journal(tmp_path):
     truth = np.random.default_rng(8).uniform(-0.02, 0.02, len(par))
     obs = _record(CausalToy(par, x), x, truth, np.random.default_rng(9), estimate=("offset",))
     prob = GNProblem(par, ObservationSet([obs]))
-    # one pair per swap trial: the crash after 36 evaluations falls between batches
-    cfg = toy_config(window_size=1, swap_block_length=1)
+    # one pair per swap trial and a fresh Jacobian after every step: the crash after 36
+    # evaluations falls between batches
+    cfg = toy_config(window_size=1, swap_block_length=1, jacobian_updates=0)
     fresh = identify_gn(prob, SerialEvaluator(CausalToy(par, x)), config=cfg)
     crashing = CausalToy(par, x, fail_after=36)
     with pytest.raises(RuntimeError, match="simulated crash"):
@@ -573,7 +574,7 @@ def test_a_descent_with_grown_damping_tries_the_gauss_newton_step_before_it_stop
     from inverse.gn.window import Window
 
     par, toy, truth, obs = _noise_free_causal(0.3, 11, 0.02)
-    cfg = toy_config(max_swap_rounds=0, polish_directions=0, lambda0=1e-3)
+    cfg = toy_config(max_swap_rounds=0, polish_directions=0, lambda0=1e-3, jacobian_updates=0)
     real_trial = Window.trial
     seen = []
 

@@ -53,7 +53,7 @@ def test_updated_jacobians_end_within_the_posterior_std_of_fresh_ones_for_fewer_
             estimate=("offset",),
         )  # fmt: skip
         prob = GNProblem(par, ObservationSet([obs]))
-        fresh = identify_gn(prob, SerialEvaluator(toy), config=toy_config())
+        fresh = identify_gn(prob, SerialEvaluator(toy), config=toy_config(jacobian_updates=0))
         upd = identify_gn(prob, SerialEvaluator(toy), config=toy_config(jacobian_updates=4))
         n = len(par)
         assert sum(w.iterations for w in upd.windows) < sum(w.iterations for w in fresh.windows)

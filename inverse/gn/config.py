@@ -58,7 +58,9 @@ class GNConfig:
         cost). An update follows a step whose gain ratio is at least 0.75; a poorer step, a
         rejected or a stalled trial with an updated Jacobian, and the end of every descent take
         a fresh Jacobian, so the swaps, the polish and the posterior see fresh ones. 0 = a fresh
-        Jacobian after every step.
+        Jacobian after every step. 4: ca220-small spans 3-4 seed 3 (force 2 N + survey at masts
+        and mid-span) took 2502 simulations instead of 5339, droppers 0.332 mm RMS against
+        0.444 (docs/gauss-newton.md, "Where the simulations go").
     max_swap_rounds : rounds of the twin-wire swap trial per window when a descent stalls
         (0 = no swaps, no multistarts).
     multistart_starts, multistart_chi2 : when no swap lowers Phi and the data misfit (some
@@ -109,7 +111,7 @@ class GNConfig:
     static_first: bool = True
     pair_means_first: bool = False
     column_margin: float | None = 20.0
-    jacobian_updates: int = 0
+    jacobian_updates: int = 4
     max_swap_rounds: int = 6
     multistart_starts: int = 3
     multistart_chi2: float = 2.0
@@ -202,7 +204,7 @@ USER_OPTIONS = {
     "alone and no survey",
     "column_margin": "m before a parameter's span where its Jacobian column restarts (20); "
     "null = full runs, to check restarted columns",
-    "jacobian_updates": "Broyden updates of the Jacobian between fresh ones (0); each saves "
+    "jacobian_updates": "Broyden updates of the Jacobian between fresh ones (4); each saves "
     "one Jacobian batch, a fresh one is taken after a poor step and at a descent's end",
     "max_swap_rounds": "twin-wire swap rounds per window (6); 0 = no swaps, no multistarts",
     "multistart_starts": "short descents from swap candidates while a block misfits (3); "

@@ -82,6 +82,9 @@ class GNConfig:
         ``hessian_max_variables`` variables (parameters and nuisances). J^T J leaves out the
         residual-curvature term, not small where the data are weak
         (:func:`inverse.posterior.hessian_covariance`). 0 directions = J^T J's Laplace posterior.
+        The 4 directions (8 Jacobians, ~145 runs for one span) against the whole Hessian (38
+        Jacobians, ~646 runs), ca220-small span 3 seeds 3, 1, 2: 43 of 48 truths inside the 95 %
+        intervals, RMS error / RMS std 1.35, against 45 of 48, 0.88 (docs/gauss-newton.md).
 
     Set in code only (tests of the optimiser, studies), not from a config file:
 
@@ -117,7 +120,7 @@ class GNConfig:
     multistart_chi2: float = 2.0
     polish_directions: int = 4
     curvature_directions: int = 4
-    hessian_max_variables: int = 24
+    hessian_max_variables: int = 0
     # set in code only
     fd_step: float = 2e-4
     restart_per: str = "span"
@@ -215,8 +218,8 @@ USER_OPTIONS = {
     "0 = off (cheaper)",
     "curvature_directions": "weakest directions whose Hessian of Phi is measured for the "
     "posterior (4; 2 Jacobians each); 0 = the J^T J posterior",
-    "hessian_max_variables": "variables up to which the whole Hessian is measured (24: a "
-    "one-span window and its nuisances); 0 = never",
+    "hessian_max_variables": "variables up to which the whole Hessian is measured (0 = never; "
+    "24 takes it for a one-span window: 2 Jacobians per variable, better calibrated)",
 }
 
 

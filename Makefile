@@ -14,6 +14,9 @@ export PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS ?= 120
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba-cache
 OUT ?= out/demo
 MPIRUN := mpirun -n 2
+# pytest-xdist workers of the serial tiers; test groups: tests/conftest.py
+WORKERS ?= 2
+XDIST := -n $(WORKERS) --dist loadgroup
 
 .PHONY: setup demo test check test-serial test-fast test-mpi lint slurm-up bench bench-full clean
 
@@ -44,10 +47,10 @@ lint: setup
 	$(BIN)/ruff format --check .
 
 test-serial: setup
-	$(BIN)/pytest -q --durations=10 --timeout=1800
+	$(BIN)/pytest -q $(XDIST) --durations=10 --timeout=1800
 
 test-fast: setup
-	$(BIN)/pytest -q --durations=10 --timeout=300 -m "not slow and not mpi and not cluster"
+	$(BIN)/pytest -q $(XDIST) --durations=10 --timeout=300 -m "not slow and not mpi and not cluster"
 
 test-mpi: setup
 	$(MPIRUN) $(BIN)/python -m pytest -q -m mpi -p no:cacheprovider --timeout=1800

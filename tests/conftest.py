@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from tests.support.shared_dirs import built_once, shared_dir
+
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 # the ephemeral server (flow tests, also in mpirun children) may start slowly on a loaded machine
 os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
@@ -24,6 +26,24 @@ FAST_TOY_CONFIG = {
     },
     "schedule": {"max_inner": 1},
 }
+
+
+def pytest_collection_modifyitems(config, items):
+    """Groups for ``pytest -n 2 --dist loadgroup``: every test of a module that uses the Slurm
+    cluster runs on one worker (one node, its jobs would queue behind each other), and so does
+    every test of a module with a module-scoped fixture (built once, not once per worker)."""
+    slurm = {it.module.__name__ for it in items if it.get_closest_marker("cluster") is not None}
+    for it in items:
+        if it.get_closest_marker("xdist_group") is not None:
+            continue
+        module = it.module.__name__
+        if module in slurm:
+            it.add_marker(pytest.mark.xdist_group("slurm"))
+            continue
+        defs = getattr(it, "_fixtureinfo", None)
+        scopes = {d.scope for ds in (defs.name2fixturedefs.values() if defs else ()) for d in ds}
+        if "module" in scopes:
+            it.add_marker(pytest.mark.xdist_group(module))
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -88,17 +108,39 @@ FE_TINY_CONFIG = {
 
 
 @pytest.fixture(scope="session")
-def fe_reference(tmp_path_factory):
-    """(folder, basis cache, reference.nc) of a seeded as-built ca220-small (span 3 droppers)."""
+def basis_cache(tmp_path_factory):
+    """A modal-basis cache folder shared by the FE tests of a run (and its xdist workers); bases
+    are content-addressed and written atomically. Tests of the cache itself use their own."""
+    return shared_dir(tmp_path_factory, "basis-cache")
+
+
+def _synth_fe_reference(d, cache) -> None:
     from catenary.cli import main
 
-    d = tmp_path_factory.mktemp("fe-reference")
-    cache = d / "cache"
-    ref = d / "reference.nc"
     argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3"]
-    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(ref)]
+    argv += [
+        "--f-max",
+        str(FE_F_MAX_HZ),
+        "--cache-dir",
+        str(cache),
+        "--out",
+        str(d / "reference.nc"),
+    ]
     assert main(argv) == 0
-    return d, cache, ref
+
+
+@pytest.fixture(scope="session")
+def fe_reference(tmp_path_factory, basis_cache):
+    """(folder, basis cache, reference.nc) of a seeded as-built ca220-small (span 3 droppers):
+    synthesised once per run, under a lock, for every xdist worker; one per rank under mpirun."""
+    from mpi4py import MPI
+
+    if MPI.COMM_WORLD.Get_size() > 1:  # collective synth, each rank its own folder
+        d = tmp_path_factory.mktemp("fe-reference")
+        _synth_fe_reference(d, d / "cache")
+        return d, d / "cache", d / "reference.nc"
+    d = built_once(tmp_path_factory, "fe-reference", lambda d: _synth_fe_reference(d, basis_cache))
+    return d, basis_cache, d / "reference.nc"
 
 
 def fe_spec(cache, ref, algorithm: str = "A4", spans=(3, 3)) -> dict:

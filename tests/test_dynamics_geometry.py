@@ -20,8 +20,8 @@ from problem.spec import ForwardSpec
 
 
 @pytest.mark.slow
-def test_bracket_and_dropper_changes_with_nominal_basis(tmp_path_factory):
-    cache = str(tmp_path_factory.mktemp("modes"))
+def test_bracket_and_dropper_changes_with_nominal_basis(basis_cache):
+    cache = str(basis_cache)
     s = shared_setup(ForwardSpec("ca220-small", f_max=40.0, cache_dir=cache))
     lay = s.layout_full
     theta = lay.zeros()

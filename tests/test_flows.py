@@ -298,10 +298,10 @@ def test_run_mpi_two_ranks_matches_serial(fe_reference, tmp_path):
 
 
 @pytest.fixture(scope="module")
-def gn_reference(tmp_path_factory):
+def gn_reference(tmp_path_factory, basis_cache):
     from tests.support.gn_fe import make_gn_reference
 
-    return make_gn_reference(tmp_path_factory.mktemp("gn-reference"))
+    return make_gn_reference(tmp_path_factory.mktemp("gn-reference"), cache=basis_cache)
 
 
 @pytest.mark.slow

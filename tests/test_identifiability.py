@@ -46,13 +46,13 @@ def _sector_forces(forward, window, theta):
     return forward.force(ds)[m], wire[:, m]
 
 
-def test_pair_difference_is_invisible_in_the_total_force_but_not_per_wire(tmp_path_factory):
+def test_pair_difference_is_invisible_in_the_total_force_but_not_per_wire(basis_cache):
     from inverse.objective import Window
     from problem.forward import CatenaryForward, sample_grid
     from problem.setup import shared_setup
     from problem.spec import ForwardSpec
 
-    cache = str(tmp_path_factory.mktemp("identifiability-modes"))
+    cache = str(basis_cache)
     s = shared_setup(ForwardSpec("ca220-small", f_max=F_MAX_HZ, cache_dir=cache))
     case, layout = s.case, s.layout_full
     a0, a1 = case.simulation.analysis_masts

@@ -26,8 +26,10 @@ BASE = "force@192+survey:droppers"
 
 
 @pytest.mark.slow
-def test_sets_rank_as_expected_and_the_top_survey_point_is_worth_what_a_refit_says(tmp_path):
-    common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(tmp_path / "cache")]
+def test_sets_rank_as_expected_and_the_top_survey_point_is_worth_what_a_refit_says(
+    tmp_path, basis_cache
+):
+    common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(basis_cache)]
     ref = tmp_path / "ref.nc"
     argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3", "--survey"]
     argv += ["droppers", "--survey-std", "2e-3", "--survey-exact", "--out", str(ref), *common]

@@ -17,9 +17,9 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def reference(tmp_path_factory):
+def reference(tmp_path_factory, basis_cache):
     d = tmp_path_factory.mktemp("fe-identify")
-    cache = d / "cache"
+    cache = basis_cache
     ref = d / "reference.nc"
     args = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3"]
     assert main([*args, "--cache-dir", str(cache), "--out", str(ref)]) == 0

@@ -15,8 +15,8 @@ from tests.conftest import FE_F_MAX_HZ
 
 
 @pytest.mark.slow
-def test_gn_frees_the_mast_parameters_of_the_spans(tmp_path):
-    cache = tmp_path / "cache"
+def test_gn_frees_the_mast_parameters_of_the_spans(tmp_path, basis_cache):
+    cache = basis_cache
     ref = tmp_path / "ref.nc"
     common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache)]
     argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3"]

@@ -16,8 +16,8 @@ from tests.conftest import FE_F_MAX_HZ
 
 
 @pytest.mark.slow
-def test_gn_recovers_the_droppers_from_force_and_survey(tmp_path):
-    cache = tmp_path / "cache"
+def test_gn_recovers_the_droppers_from_force_and_survey(tmp_path, basis_cache):
+    cache = basis_cache
     ref = tmp_path / "ref.nc"
     common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache)]
     argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3", "--survey", "droppers"]

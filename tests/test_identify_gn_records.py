@@ -24,10 +24,10 @@ from tests.conftest import FE_F_MAX_HZ
 
 
 @pytest.fixture(scope="module")
-def records(tmp_path_factory):
+def records(tmp_path_factory, basis_cache):
     """(folder, common options, {speed: record}, survey) of seed 3 at 192 and 160 km/h."""
     d = tmp_path_factory.mktemp("gn-records")
-    common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(d / "cache")]
+    common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(basis_cache)]
     refs = {}
     for v in (192, 160):
         refs[v] = d / f"run{v}.nc"

@@ -20,11 +20,14 @@ GN_FE_CONFIG = {
 GN_FE_STEPS = ["static-window-03", "static-window-04", "window-03", "window-04", "joint-posterior"]
 
 
-def make_gn_reference(folder: Path, seed: int = 3) -> tuple[Path, Path, Path]:
-    """(basis cache, reference.nc, survey.csv) of the seeded as-built geometry in ``folder``."""
+def make_gn_reference(
+    folder: Path, seed: int = 3, cache: Path | None = None
+) -> tuple[Path, Path, Path]:
+    """(basis cache, reference.nc, survey.csv) of the seeded as-built geometry in ``folder``;
+    the basis cache is ``cache``, else ``folder/cache``."""
     from catenary.cli import main
 
-    cache = folder / "cache"
+    cache = folder / "cache" if cache is None else cache
     ref = folder / "reference.nc"
     argv = ["synth", "ca220-small", "--seed", str(seed), "--dropper-spans", "3:4"]
     argv += ["--survey", "masts+midspan", "--survey-std", "2e-3", "--f-max", str(FE_F_MAX_HZ)]

@@ -31,8 +31,11 @@ FAST_TOY_CONFIG = {
 def pytest_collection_modifyitems(config, items):
     """Groups for ``pytest -n 2 --dist loadgroup``: every test of a module that uses the Slurm
     cluster runs on one worker (one node, its jobs would queue behind each other), and so does
-    every test of a module with a module-scoped fixture (built once, not once per worker)."""
+    every test of a module with a module-scoped fixture (built once, not once per worker).
+    Under xdist the modules are reordered, each kept whole: the Slurm ones, then those with a
+    slow test, then the rest, so that the long groups do not start last."""
     slurm = {it.module.__name__ for it in items if it.get_closest_marker("cluster") is not None}
+    slow = {it.module.__name__ for it in items if it.get_closest_marker("slow") is not None}
     for it in items:
         if it.get_closest_marker("xdist_group") is not None:
             continue
@@ -44,6 +47,9 @@ def pytest_collection_modifyitems(config, items):
         scopes = {d.scope for ds in (defs.name2fixturedefs.values() if defs else ()) for d in ds}
         if "module" in scopes:
             it.add_marker(pytest.mark.xdist_group(module))
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        rank = {m: (0 if m in slurm else 1 if m in slow else 2) for m in slurm | slow}
+        items.sort(key=lambda it: rank.get(it.module.__name__, 2))  # stable: modules stay whole
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -114,18 +120,12 @@ def basis_cache(tmp_path_factory):
     return shared_dir(tmp_path_factory, "basis-cache")
 
 
-def _synth_fe_reference(d, cache) -> None:
+def _synth_fe_reference(d, cache, seed: int = 3) -> None:
     from catenary.cli import main
 
-    argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3"]
-    argv += [
-        "--f-max",
-        str(FE_F_MAX_HZ),
-        "--cache-dir",
-        str(cache),
-        "--out",
-        str(d / "reference.nc"),
-    ]
+    argv = ["synth", "ca220-small", "--seed", str(seed), "--dropper-spans", "3:3"]
+    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache)]
+    argv += ["--out", str(d / "reference.nc")]
     assert main(argv) == 0
 
 
@@ -141,6 +141,15 @@ def fe_reference(tmp_path_factory, basis_cache):
         return d, d / "cache", d / "reference.nc"
     d = built_once(tmp_path_factory, "fe-reference", lambda d: _synth_fe_reference(d, basis_cache))
     return d, basis_cache, d / "reference.nc"
+
+
+@pytest.fixture(scope="session")
+def second_reference(tmp_path_factory, basis_cache):
+    """reference.nc of a second as-built ca220-small (seed 4, span 3 droppers), in the cache of
+    ``fe_reference``: synthesised once per run. Serial runs only (not under mpirun)."""
+    d = built_once(tmp_path_factory, "fe-reference-seed4",
+                   lambda d: _synth_fe_reference(d, basis_cache, seed=4))  # fmt: skip
+    return d / "reference.nc"
 
 
 def fe_spec(cache, ref, algorithm: str = "A4", spans=(3, 3)) -> dict:

@@ -94,18 +94,21 @@ def test_stopped_columns_batch_together(forward):
 
 
 @pytest.mark.mpi
-def test_mpi_pool_gives_the_serial_columns(tmp_path_factory):
+def test_mpi_pool_gives_the_serial_columns(tmp_path_factory, request):
     from catenary.cli import main
     from inverse.mpi_evaluator import ForwardFactory, mpi_evaluator
     from problem.forward import make_forward
 
     comm = MPI.COMM_WORLD
-    base = comm.bcast(str(tmp_path_factory.mktemp("batch-mpi")) if comm.rank == 0 else None)
-    cache, ref = f"{base}/cache", f"{base}/ref.nc"
-    argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3"]
-    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", cache, "--out", ref]
-    assert main(argv) == 0  # collective; rank 0 writes
-    comm.barrier()
+    if comm.size == 1:  # the same record as fe_reference's
+        _folder, cache, ref = request.getfixturevalue("fe_reference")
+    else:
+        base = comm.bcast(str(tmp_path_factory.mktemp("batch-mpi")) if comm.rank == 0 else None)
+        cache, ref = f"{base}/cache", f"{base}/ref.nc"
+        argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3"]
+        argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", cache, "--out", ref]
+        assert main(argv) == 0  # collective; rank 0 writes
+        comm.barrier()
     spec, names = _setup(cache, ref)
     reqs = _columns(len(names))
     factory = ForwardFactory("problem.forward:make_forward", {"spec": spec, "names": names})

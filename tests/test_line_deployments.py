@@ -19,8 +19,10 @@ from tests.test_prefect_crash import BIN, Server
 
 
 @pytest.mark.slow
-def test_sections_as_deployment_runs_equal_the_direct_line(fe_reference, tmp_path):
-    manifest, opts = two_a4_sections(fe_reference, tmp_path, "deployed line")
+def test_sections_as_deployment_runs_equal_the_direct_line(
+    fe_reference, second_reference, tmp_path
+):
+    manifest, opts = two_a4_sections(fe_reference, second_reference, tmp_path, "deployed line")
     srv = Server(tmp_path)
     try:
         srv.start_server()

@@ -35,13 +35,15 @@ def harness(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_line_flow_runs_sections_as_concurrent_subflows(harness, fe_reference, tmp_path):
+def test_line_flow_runs_sections_as_concurrent_subflows(
+    harness, fe_reference, second_reference, tmp_path
+):
     from prefect.client.orchestration import get_client
     from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterKey
 
     from flows.identify_line import identify_line_flow
 
-    manifest, opts = two_a4_sections(fe_reference, tmp_path, "flow line")
+    manifest, opts = two_a4_sections(fe_reference, second_reference, tmp_path, "flow line")
     out = tmp_path / "line.nc"
     state = identify_line_flow(manifest=str(manifest), out=str(out), max_concurrent=2,
                                forward_options=opts, return_state=True)  # fmt: skip

@@ -21,14 +21,12 @@ CONFIG = (
 )
 
 
-def two_a4_sections(fe_reference, tmp_path, line_name: str):
-    """(manifest, forward options) of a two-section ca220-small line (A4): the reference of
-    ``fe_reference`` (seed 3) and a second synthetic record (seed 4), span 3's droppers."""
+def two_a4_sections(fe_reference, second_reference, tmp_path, line_name: str):
+    """(manifest, forward options) of a two-section ca220-small line (A4): the records of
+    ``fe_reference`` (seed 3) and ``second_reference`` (seed 4), span 3's droppers."""
     _, cache, ref3 = fe_reference
     ref4 = tmp_path / "s2.nc"
-    argv = ["synth", "ca220-small", "--seed", "4", "--dropper-spans", "3:3"]
-    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(ref4)]
-    assert main(argv) == 0
+    shutil.copy(second_reference, ref4)
     (tmp_path / "a4.toml").write_text(CONFIG)
     manifest = tmp_path / "line.toml"
     manifest.write_text(
@@ -43,16 +41,15 @@ def two_a4_sections(fe_reference, tmp_path, line_name: str):
 
 
 @pytest.mark.slow
-def test_line_of_three_sections_with_one_failure_and_a_rerun(fe_reference, tmp_path):
+def test_line_of_three_sections_with_one_failure_and_a_rerun(
+    fe_reference, second_reference, tmp_path
+):
     _, cache, ref3 = fe_reference
-    refs = {"s1": ref3}
-    for name, seed in (("s2", 4), ("s3", 5)):
-        refs[name] = tmp_path / f"{name}.nc"
-        argv = ["synth", "ca220-small", "--seed", str(seed), "--dropper-spans", "3:3"]
-        argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(refs[name])]
-        if name == "s3":
-            argv += ["--survey", "masts+midspan", "--survey-std", "2e-3"]
-        assert main(argv) == 0
+    refs = {"s1": ref3, "s2": tmp_path / "s2.nc", "s3": tmp_path / "s3.nc"}
+    shutil.copy(second_reference, refs["s2"])  # seed 4
+    argv = ["synth", "ca220-small", "--seed", "5", "--dropper-spans", "3:3"]
+    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(refs["s3"])]
+    assert main([*argv, "--survey", "masts+midspan", "--survey-std", "2e-3"]) == 0
     good_s2 = tmp_path / "s2-good.nc"
     shutil.copy(refs["s2"], good_s2)
     with xr.open_dataset(good_s2) as ds:  # the broken record: force in kN

@@ -22,11 +22,11 @@ from tests.test_slurm_cluster import ROOT, _slurm_up, needs_slurm, serve_on_slur
 
 @needs_slurm
 @pytest.mark.slow
-def test_line_sections_as_slurm_jobs(fe_reference, tmp_path):
+def test_line_sections_as_slurm_jobs(fe_reference, second_reference, tmp_path):
     from tests.test_prefect_crash import Server
 
     assert _slurm_up()
-    manifest, opts = two_a4_sections(fe_reference, tmp_path, "slurm line")
+    manifest, opts = two_a4_sections(fe_reference, second_reference, tmp_path, "slurm line")
     # one rank per job, so that the two section jobs fit the 2-core node at once
     job_vars = {"ntasks": 1, "time_limit": "00:10:00", "job_name": "catenary-test-section",
                 "python": sys.executable, "workdir": str(ROOT)}  # fmt: skip

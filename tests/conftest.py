@@ -131,16 +131,17 @@ def _synth_fe_reference(d, cache, seed: int = 3) -> None:
 
 @pytest.fixture(scope="session")
 def fe_reference(tmp_path_factory, basis_cache):
-    """(folder, basis cache, reference.nc) of a seeded as-built ca220-small (span 3 droppers):
-    synthesised once per run, under a lock, for every xdist worker; one per rank under mpirun."""
+    """(folder, basis cache, reference.nc) of a seeded as-built ca220-small (span 3 droppers).
+    One per process (xdist worker, MPI rank), not shared: a test compares it bit for bit with a
+    synth in the same process, and a record synthesised in another process may differ in the
+    last bits (4.4e-10 N measured between a first run and a later one). Under mpirun each rank
+    keeps its own basis cache too."""
     from mpi4py import MPI
 
-    if MPI.COMM_WORLD.Get_size() > 1:  # collective synth, each rank its own folder
-        d = tmp_path_factory.mktemp("fe-reference")
-        _synth_fe_reference(d, d / "cache")
-        return d, d / "cache", d / "reference.nc"
-    d = built_once(tmp_path_factory, "fe-reference", lambda d: _synth_fe_reference(d, basis_cache))
-    return d, basis_cache, d / "reference.nc"
+    d = tmp_path_factory.mktemp("fe-reference")
+    cache = d / "cache" if MPI.COMM_WORLD.Get_size() > 1 else basis_cache
+    _synth_fe_reference(d, cache)
+    return d, cache, d / "reference.nc"
 
 
 @pytest.fixture(scope="session")

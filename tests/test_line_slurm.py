@@ -17,7 +17,7 @@ import xarray as xr
 from catenary.cli import main
 from tests.conftest import FE_F_MAX_HZ
 from tests.test_line_run import two_a4_sections
-from tests.test_slurm_cluster import ROOT, _slurm_up, needs_slurm, serve_on_slurm_pool
+from tests.test_slurm_cluster import ROOT, needs_slurm, serve_on_slurm_pool, wait_for_free_node
 
 
 @needs_slurm
@@ -25,7 +25,7 @@ from tests.test_slurm_cluster import ROOT, _slurm_up, needs_slurm, serve_on_slur
 def test_line_sections_as_slurm_jobs(fe_reference, second_reference, tmp_path):
     from tests.test_prefect_crash import Server
 
-    assert _slurm_up()
+    wait_for_free_node()
     manifest, opts = two_a4_sections(fe_reference, second_reference, tmp_path, "slurm line")
     # one rank per job, so that the two section jobs fit the 2-core node at once
     job_vars = {"ntasks": 1, "time_limit": "00:10:00", "job_name": "catenary-test-section",

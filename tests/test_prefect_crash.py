@@ -29,7 +29,7 @@ from pathlib import Path
 import pytest
 
 from tests.support.waiting import wait_for
-from tests.test_slurm_cluster import _slurm_up
+from tests.test_slurm_cluster import _slurm_up, wait_for_free_node
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -344,6 +344,7 @@ def test_killed_worker_and_flow_run_crashed_by_heartbeat_automation(server):
 @pytest.mark.cluster
 @pytest.mark.skipif(not _slurm_up(), reason="no running Slurm cluster")
 def test_killed_rank0_of_slurm_job_crashed_by_worker(server):
+    wait_for_free_node()  # a previous test's job may still be completing
     worker = server.start("worker-slurm", str(BIN / "prefect"), "worker", "start",
                           "--pool", "crash-slurm", "--limit", "1")  # fmt: skip
     pid_file = server.tmp / "slurm.pid"

@@ -22,16 +22,37 @@ from tests.support.waiting import wait_for
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def _slurm_up() -> bool:
+def _node_states() -> list[str]:
+    """The Slurm node states ``sinfo`` reports (``[]`` without an answer)."""
     if shutil.which("sinfo") is None:
-        return False
+        return []
     try:
         r = subprocess.run(
             ["sinfo", "-h", "-o", "%t"], capture_output=True, text=True, timeout=10, check=False
         )
     except subprocess.TimeoutExpired:
-        return False
-    return r.returncode == 0 and any(s in ("idle", "mix") for s in r.stdout.split())
+        return []
+    return r.stdout.split() if r.returncode == 0 else []
+
+
+def _free(states: list[str]) -> bool:
+    return any(s in ("idle", "mix") for s in states)
+
+
+def _slurm_up() -> bool:
+    return _free(_node_states())
+
+
+def wait_for_free_node(timeout: float = 180.0) -> None:
+    """Wait until a node is idle or mixed: the job of a previous test may still be completing
+    (state ``comp``) or hold the node (``alloc``). Fails with the states and the queue seen."""
+
+    def queue() -> str:
+        r = subprocess.run(["squeue"], capture_output=True, text=True, timeout=10, check=False)
+        return f"squeue:\n{r.stdout}{r.stderr}"
+
+    wait_for(_node_states, _free, timeout=timeout, poll=2.0,
+             what="an idle or mixed Slurm node (sinfo)", context=queue)  # fmt: skip
 
 
 REQUIRED = os.environ.get("CATENARY_TEST_SLURM") == "1"
@@ -113,7 +134,7 @@ def test_start_cluster_is_a_no_op_when_running():
 @needs_slurm
 @pytest.mark.parametrize("launcher", ["srun", "mpirun"])
 def test_two_rank_job_through_slurm_submit(tmp_path, launcher):
-    assert _slurm_up(), "CATENARY_TEST_SLURM=1 but sinfo shows no idle node"
+    wait_for_free_node()
     env = dict(os.environ)
     env.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")  # mpirun as root (containers)
     env.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
@@ -147,7 +168,7 @@ def test_two_rank_job_through_slurm_submit(tmp_path, launcher):
 
 @needs_slurm
 def test_failed_job_exit_code_and_log_tail(tmp_path):
-    assert _slurm_up(), "CATENARY_TEST_SLURM=1 but sinfo shows no idle node"
+    wait_for_free_node()
     # a module that does not exist: every rank fails, the job fails, its log tail is printed
     args = [
         "--ntasks=1",
@@ -186,7 +207,7 @@ def test_identify_deployment_on_slurm_equals_direct_run(fe_reference, tmp_path):
 
     _, cache, ref = fe_reference
 
-    assert _slurm_up(), "CATENARY_TEST_SLURM=1 but sinfo shows no idle node"
+    wait_for_free_node()
     srv = Server(tmp_path)
     out = tmp_path / "identify-slurm.nc"
     job_vars = {"ntasks": 2, "time_limit": "00:10:00", "job_name": "catenary-test-identify",

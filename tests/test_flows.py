@@ -297,11 +297,16 @@ def test_run_mpi_two_ranks_matches_serial(fe_reference, tmp_path):
         assert float(ds.best_error) == pytest.approx(direct.best_error, rel=1e-9)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def gn_reference(tmp_path_factory, basis_cache):
+    """The GN problem's records, built once per run for every xdist worker (its tests are not
+    tied to the worker of this module's harness)."""
     from tests.support.gn_fe import make_gn_reference
+    from tests.support.shared_dirs import built_once
 
-    return make_gn_reference(tmp_path_factory.mktemp("gn-reference"), cache=basis_cache)
+    d = built_once(tmp_path_factory, "gn-reference",
+                   lambda d: make_gn_reference(d, cache=basis_cache))  # fmt: skip
+    return basis_cache, d / "reference.nc", d / "reference.survey.csv"
 
 
 @pytest.mark.slow

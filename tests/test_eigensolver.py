@@ -71,7 +71,7 @@ def test_frequency_convergence_rate_is_h4(record_property):
     n_el = np.array([24, 48, 96, 192])
     errs = frequency_errors(n_el, 0.0, np.arange(6, 11))
     slope = np.polyfit(np.log(L / n_el), np.log(errs), 1)[0]
-    record_property("frequency_convergence_rate_bending", slope)
+    record_property("frequency_convergence_rate_bending", float(slope))  # xdist sends plain types
     print(f"fitted frequency convergence rate (T = 0): {slope:.3f}, errors {errs}")
     assert abs(slope - 4.0) < 0.3
 

@@ -8,6 +8,8 @@ import sys
 
 import pytest
 
+from tests.support.shared_dirs import built_once, shared_dir
+
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 # the ephemeral server (flow tests, also in mpirun children) may start slowly on a loaded machine
 os.environ.setdefault("PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS", "120")
@@ -24,6 +26,30 @@ FAST_TOY_CONFIG = {
     },
     "schedule": {"max_inner": 1},
 }
+
+
+def pytest_collection_modifyitems(config, items):
+    """Groups for ``pytest -n 2 --dist loadgroup``: every test of a module that uses the Slurm
+    cluster runs on one worker (one node, its jobs would queue behind each other), and so does
+    every test of a module with a module-scoped fixture (built once, not once per worker).
+    Under xdist the modules are reordered, each kept whole: the Slurm ones, then those with a
+    slow test, then the rest, so that the long groups do not start last."""
+    slurm = {it.module.__name__ for it in items if it.get_closest_marker("cluster") is not None}
+    slow = {it.module.__name__ for it in items if it.get_closest_marker("slow") is not None}
+    for it in items:
+        if it.get_closest_marker("xdist_group") is not None:
+            continue
+        module = it.module.__name__
+        if module in slurm:
+            it.add_marker(pytest.mark.xdist_group("slurm"))
+            continue
+        defs = getattr(it, "_fixtureinfo", None)
+        scopes = {d.scope for ds in (defs.name2fixturedefs.values() if defs else ()) for d in ds}
+        if "module" in scopes:
+            it.add_marker(pytest.mark.xdist_group(module))
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        rank = {m: (0 if m in slurm else 1 if m in slow else 2) for m in slurm | slow}
+        items.sort(key=lambda it: rank.get(it.module.__name__, 2))  # stable: modules stay whole
 
 
 @pytest.hookimpl(hookwrapper=True)
@@ -88,17 +114,43 @@ FE_TINY_CONFIG = {
 
 
 @pytest.fixture(scope="session")
-def fe_reference(tmp_path_factory):
-    """(folder, basis cache, reference.nc) of a seeded as-built ca220-small (span 3 droppers)."""
+def basis_cache(tmp_path_factory):
+    """A modal-basis cache folder shared by the FE tests of a run (and its xdist workers); bases
+    are content-addressed and written atomically. Tests of the cache itself use their own."""
+    return shared_dir(tmp_path_factory, "basis-cache")
+
+
+def _synth_fe_reference(d, cache, seed: int = 3) -> None:
     from catenary.cli import main
 
-    d = tmp_path_factory.mktemp("fe-reference")
-    cache = d / "cache"
-    ref = d / "reference.nc"
-    argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3"]
-    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(ref)]
+    argv = ["synth", "ca220-small", "--seed", str(seed), "--dropper-spans", "3:3"]
+    argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache)]
+    argv += ["--out", str(d / "reference.nc")]
     assert main(argv) == 0
-    return d, cache, ref
+
+
+@pytest.fixture(scope="session")
+def fe_reference(tmp_path_factory, basis_cache):
+    """(folder, basis cache, reference.nc) of a seeded as-built ca220-small (span 3 droppers).
+    One per process (xdist worker, MPI rank), not shared: a test compares it bit for bit with a
+    synth in the same process, and a record synthesised in another process may differ in the
+    last bits (4.4e-10 N measured between a first run and a later one). Under mpirun each rank
+    keeps its own basis cache too."""
+    from mpi4py import MPI
+
+    d = tmp_path_factory.mktemp("fe-reference")
+    cache = d / "cache" if MPI.COMM_WORLD.Get_size() > 1 else basis_cache
+    _synth_fe_reference(d, cache)
+    return d, cache, d / "reference.nc"
+
+
+@pytest.fixture(scope="session")
+def second_reference(tmp_path_factory, basis_cache):
+    """reference.nc of a second as-built ca220-small (seed 4, span 3 droppers), in the cache of
+    ``fe_reference``: synthesised once per run. Serial runs only (not under mpirun)."""
+    d = built_once(tmp_path_factory, "fe-reference-seed4",
+                   lambda d: _synth_fe_reference(d, basis_cache, seed=4))  # fmt: skip
+    return d / "reference.nc"
 
 
 def fe_spec(cache, ref, algorithm: str = "A4", spans=(3, 3)) -> dict:

@@ -145,7 +145,7 @@ def test_bad_calibrate_on_the_command_line_is_one_line(tmp_path):
 def test_calibrated_head_mass_comes_back_within_two_sigma(tmp_path, capsys):
     """A record made with the head 15 % heavier (force with 2 N raw noise, survey of both
     contact wires at every dropper, 1 mm), identified with the standard case (measured:
-    8.1892 +- 0.0027 kg for 8.188 kg, droppers 0.19 mm RMS)."""
+    8.1867 +- 0.0027 kg for 8.188 kg)."""
     from catenary.cli import main
     from fem.cases import __file__ as cases_init
 

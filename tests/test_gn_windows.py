@@ -136,8 +136,10 @@ def test_step_by_step_equals_identify_gn_and_shares_its_journals(tmp_path):
     assert len(w1["before"]["block_residual_rms"]) == len(prob.observations.blocks)
     assert sum(r["counts"]["simulations"] for r in records) == res.counts.simulations
     assert records[-1]["name"] == "joint-posterior"
-    # one column per parameter (full runs: the FE defaults have no restart margin)
-    assert records[-1]["counts"]["full_runs"] >= len(par)
+    # one column per parameter (full runs: the FE defaults have no restart margin), those of the
+    # last window's parameters carried from its final Jacobian
+    last = records[-1]["counts"]
+    assert last["full_runs"] + last["carried"] >= len(par) and last["carried"] > 0
     assert toy.calls == res.counts.simulations + res.counts.static_solves
     # the journals are identify_gn's files: a direct run in the same folder replays everything
     again = CausalToy(par, x, survey_points=pts)

@@ -63,6 +63,8 @@ def test_sets_rank_as_expected_and_the_top_survey_point_is_worth_what_a_refit_sa
         "curvature_directions = 0\nhessian_max_variables = 0\n"
         # converged refits: the FE default chi2_tol (0.5) stops them up to 0.7 sigma short
         "chi2_tol = 1e-3\n"
+        # a fresh Jacobian after every step: the 8 steps converge (updated ones need more)
+        "jacobian_updates = 0\n"
     )
     survey = tmp_path / "ref.survey.csv"
     plus = tmp_path / "plus1.csv"

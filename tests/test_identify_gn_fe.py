@@ -38,8 +38,8 @@ def test_gn_recovers_the_droppers_from_force_and_survey(tmp_path, basis_cache):
         assert ds.posterior_std.attrs["units"] == "m"
         assert ds.attrs["catenary_kind"] == "identify-gn"
         assert np.all(ds.posterior_std.values < ds.prior_std.values)
-        # the posterior from the measured Hessian of Phi (FE default for a one-span window)
-        assert ds.curvature_ratio.size == 16 + 3  # every parameter and nuisance direction
+        # the posterior from the Hessian of Phi measured in the span of the 4 weakest directions
+        assert ds.curvature_ratio.size == 4
         assert np.all(np.isfinite(ds.curvature_ratio.values) & (ds.curvature_ratio.values > 0))
         assert ds.posterior_std_gauss_newton.attrs["units"] == "m"
         # away from twin wires at one height Phi is quadratic at the probe scale

@@ -47,6 +47,8 @@ def _identify(d, common, refs, survey, label) -> xr.Dataset:
         # the information of record sets: J^T J's posterior (the measured Hessian, 2 Jacobians
         # per variable at two speeds, is tested in tests/test_identify_gn_fe.py)
         "curvature_directions = 0\nhessian_max_variables = 0\n"
+        # a fresh Jacobian after every step: 4 steps converge (updated ones need more)
+        "jacobian_updates = 0\n"
     )
     out = d / f"gn-{label}.nc"
     argv = ["identify", "ca220-small", "--algorithm", "GN", "--spans", "3:3"]

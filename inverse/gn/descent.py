@@ -90,9 +90,6 @@ class Descent(WindowBase):
         Hf = H[np.ix_(f, f)]
         d = np.diag(np.diag(Hf))
 
-        def predicted(dz: np.ndarray) -> float:
-            return float(b @ b - np.sum((b + A @ dz) ** 2))
-
         def at(lam: float) -> tuple[np.ndarray, float, float]:
             dz = np.zeros_like(z)
             if f.any():
@@ -101,31 +98,12 @@ class Descent(WindowBase):
                 longest = np.max(np.abs(dz) / self.scale)
                 if longest > self.cfg.max_step:
                     dz *= self.cfg.max_step / longest
-            clipped = np.clip(z + dz, self.lo, self.hi) - z
-            if not np.array_equal(clipped, dz):
-                dz = self._feasible(z, dz, clipped, lam, H, g, f, predicted)
-            return dz, predicted(dz), float(2.0 * b @ (A @ dz))
+            dz = np.clip(z + dz, self.lo, self.hi) - z
+            Adz = A @ dz
+            predicted = float(b @ b - np.sum((b + Adz) ** 2))
+            return dz, predicted, float(2.0 * b @ Adz)
 
         return at
-
-    def _feasible(self, z, dz, clipped, lam: float, H, g, f, predicted) -> np.ndarray:
-        """A step inside the bounds for an LM step ``dz`` that leaves them: of the clipped
-        step, the step scaled back to the bounds (a descent direction of the linear model) and
-        the step re-solved with the clipped variables at their bounds, the one the linear model
-        predicts to lower Phi most. Clipping alone can predict an increase (ca220-small with
-        the head mass calibrated: four droppers at +-25 mm, predicted -3185, and the window
-        stopped at its start)."""
-        out = clipped != dz
-        ratio = np.abs(clipped[out] / dz[out])
-        scaled = float(np.min(ratio, initial=1.0)) * dz
-        resolved = clipped.copy()
-        rest = f & ~out
-        if rest.any():
-            Hr = H[np.ix_(rest, rest)]
-            rhs = -(g[rest] + H[np.ix_(rest, out)] @ clipped[out])
-            resolved[rest] = np.linalg.solve(Hr + lam * np.diag(np.diag(Hr)), rhs)
-        resolved = np.clip(z + resolved, self.lo, self.hi) - z
-        return max((clipped, scaled, resolved), key=predicted)
 
     def length(self, dz: np.ndarray) -> float:
         """Step length in prior-std units (2-norm)."""

@@ -154,6 +154,15 @@ class Descent(WindowBase):
         J[:, self.free.size :] = obs.whiten(obs.nuisance_jacobian(t.result, t.nuisance))
         return Linearisation(J, lin.updates + 1)
 
+    def believed_trial(self, s: State, lin: Linearisation, lam: float, stats: dict):
+        """:meth:`trial` from ``s`` with ``lin``: ``(state, lam, stalled, lin)``. A stall is only
+        believed with a fresh Jacobian: an updated one gets one trial, and if that stalls the
+        damping is kept and ``lin`` is None (take a fresh Jacobian and try again)."""
+        t, lam_next, stalled = self.trial(s, lin.jacobian_w, lam, stats, 0 if lin.fresh else 1)
+        if stalled and not lin.fresh:
+            return s, lam, stalled, None
+        return t, lam_next, stalled, lin
+
     def trial(self, s: State, J: np.ndarray, lam: float, stats: dict, rejections: int = 0):
         """Damped steps from ``s`` until one lowers Phi: ``(state, lam, stalled)``.
 

@@ -119,10 +119,9 @@ class Globalisation(Descent):
             lam = lam0
             steps = 0
             while steps < self.cfg.multistart_iterations:
-                before = lam
-                u, lam, stalled = self.trial(t, lin.jacobian_w, lam, stats, 0 if lin.fresh else 1)
-                if stalled and not lin.fresh:  # believed only with a fresh Jacobian
-                    lin, lam = self.fresh_jacobian(t, stats), before
+                u, lam, stalled, lin = self.believed_trial(t, lin, lam, stats)
+                if lin is None:
+                    lin = self.fresh_jacobian(t, stats)
                     continue
                 if stalled:
                     break

@@ -42,7 +42,7 @@ from inverse.gn.posterior import WindowPosterior
 from inverse.gn.results import JointPosterior, WindowResult
 from inverse.gn.state import GNProblem, State
 from inverse.posterior import laplace_covariance
-from inverse.replay import EvaluationCounts, ReplayingEvaluator
+from inverse.replay import COUNT_KINDS, EvaluationCounts, ReplayingEvaluator
 from inverse.store import Journal
 
 __all__ = ["Window", "jacobian_at", "joint_posterior", "solve_window"]
@@ -110,10 +110,9 @@ class Window(Globalisation, WindowPosterior):
             if steps >= cfg.max_iterations:
                 reason = "max_iterations"
                 break
-            before = lam
-            t, lam, stalled = self.trial(s, lin.jacobian_w, lam, stats, 0 if lin.fresh else 1)
-            if stalled and not lin.fresh:
-                lin, lam = self.fresh_jacobian(s, stats), before
+            t, lam, stalled, lin = self.believed_trial(s, lin, lam, stats)
+            if lin is None:
+                lin = self.fresh_jacobian(s, stats)
                 continue
             if stalled and lam > cfg.lambda0:
                 # the trust radius had shrunk (after steps the linear model mispredicted):
@@ -147,12 +146,7 @@ def _as_replaying(evaluator: Evaluator, journal: Journal | None) -> ReplayingEva
 
 def _counts_since(ev: ReplayingEvaluator, before: dict) -> EvaluationCounts:
     now = ev.counts.to_dict()
-    return EvaluationCounts(
-        **{
-            k: now[k] - before[k]
-            for k in ("full_runs", "restarted_runs", "static_solves", "replayed", "carried")
-        }
-    )
+    return EvaluationCounts(**{k: now[k] - before[k] for k in COUNT_KINDS})
 
 
 def solve_window(

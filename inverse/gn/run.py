@@ -11,6 +11,7 @@ journals are one run, bit for bit.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import time
@@ -26,7 +27,7 @@ from inverse.gn.state import GNProblem
 from inverse.gn.ties import TiedEvaluator, pair_tie
 from inverse.gn.window import joint_posterior, solve_window
 from inverse.posterior import block_fit
-from inverse.replay import EvaluationCounts, ReplayingEvaluator
+from inverse.replay import ReplayingEvaluator
 from inverse.residuals import ObservationSet
 
 __all__ = ["GNRun", "StepRunner", "identify_gn", "run_inline", "solve_step"]
@@ -210,10 +211,7 @@ class GNRun:
             J, residual_w, difference = j.jacobian_w, j.residual_w, j.difference
             cov_free, objective = j.covariance, j.objective
             free, curvature = np.arange(len(self.problem.parameters)), j.curvature
-        c = self.ev.counts
-        counts = EvaluationCounts(
-            c.full_runs, c.restarted_runs, c.static_solves, c.replayed, c.carried
-        )
+        counts = dataclasses.replace(self.ev.counts)  # a copy: the run's counts so far
         res = gn_result(
             self.problem, self.cfg, self.theta, self.nuisance, list(self.windows),
             (J, residual_w, difference, cov_free, objective, free), counts, last.stop_reason,

@@ -145,7 +145,7 @@ def test_bad_calibrate_on_the_command_line_is_one_line(tmp_path):
 def test_calibrated_head_mass_comes_back_within_two_sigma(tmp_path, capsys):
     """A record made with the head 15 % heavier (force with 2 N raw noise, survey of both
     contact wires at every dropper, 1 mm), identified with the standard case (measured:
-    8.1894 +- 0.0027 kg for 8.188 kg)."""
+    8.1888 +- 0.0027 kg for 8.188 kg, droppers 0.27 mm RMS, 116 simulations)."""
     from catenary.cli import main
     from fem.cases import __file__ as cases_init
 
@@ -163,12 +163,9 @@ def test_calibrated_head_mass_comes_back_within_two_sigma(tmp_path, capsys):
     assert main([*argv, *common]) == 0
     cfg = tmp_path / "gn.toml"
     cfg.write_text(
-        'calibrate = "mass.0"\n[gn]\nmax_iterations = 8\ncutoffs = []\nmax_swap_rounds = 0\n'
+        'calibrate = "mass.0"\n[gn]\nmax_iterations = 24\ncutoffs = []\nmax_swap_rounds = 0\n'
         "multistart_starts = 0\npolish_directions = 0\ncurvature_directions = 0\n"
         "hessian_max_variables = 0\n"
-        # a fresh Jacobian after every step: with updated ones the first step leaves the
-        # bounds, its clipped form predicts an increase and the window ends at its start
-        "jacobian_updates = 0\n"
     )
     out = tmp_path / "gn.nc"
     argv = ["identify", "ca220-small", "--reference", str(ref), "--survey"]

@@ -19,8 +19,9 @@ __all__ = ["GN_REVISION", "USER_OPTIONS", "GNConfig", "options_help"]
 # descent whose damping has grown tries the Gauss-Newton step (lambda0) before it stops; 7:
 # the multistart trigger looks at each data block's chi2, not at chi2 pooled over all blocks;
 # 8: Broyden updates of the Jacobian between fresh ones (jacobian_updates), no Jacobian after a
-# multistart descent's last step
-GN_REVISION = 8
+# multistart descent's last step; 9: a step that would cross a bound fixes that variable at the
+# bound and solves the others again (it was clipped)
+GN_REVISION = 9
 
 
 @dataclass(frozen=True)

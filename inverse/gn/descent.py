@@ -87,23 +87,39 @@ class Descent(WindowBase):
         tol = 1e-12 * (self.hi - self.lo)
         held = ((z <= self.lo + tol) & (g > 0)) | ((z >= self.hi - tol) & (g < 0))
         f = ~held
-        Hf = H[np.ix_(f, f)]
-        d = np.diag(np.diag(Hf))
 
         def at(lam: float) -> tuple[np.ndarray, float, float]:
-            dz = np.zeros_like(z)
-            if f.any():
-                dz[f] = np.linalg.solve(Hf + lam * d, -g[f])
-            if self.cfg.max_step is not None:
-                longest = np.max(np.abs(dz) / self.scale)
-                if longest > self.cfg.max_step:
-                    dz *= self.cfg.max_step / longest
-            dz = np.clip(z + dz, self.lo, self.hi) - z
+            dz = self._bounded_step(z, H, g, f, lam)
             Adz = A @ dz
             predicted = float(b @ b - np.sum((b + Adz) ** 2))
             return dz, predicted, float(2.0 * b @ Adz)
 
         return at
+
+    def _bounded_step(self, z, H, g, free, lam: float) -> np.ndarray:
+        """The damped step of the variables ``free`` that stays inside the bounds: solved, cut
+        to ``GNConfig.max_step``, and every variable it would carry past a bound fixed at that
+        bound and the others solved again with it (an active set, grown until no step crosses;
+        at most one pass per variable). Clipping the first solution instead can turn a descent
+        step into one whose linear model predicts an increase of Phi."""
+        d = np.diag(H)
+        dz = np.zeros_like(z)
+        at_bound = np.zeros_like(free)
+        for _ in range(int(free.sum()) + 1):
+            f = free & ~at_bound
+            if f.any():
+                rhs = -(g[f] + H[np.ix_(f, at_bound)] @ dz[at_bound])
+                dz[f] = np.linalg.solve(H[np.ix_(f, f)] + lam * np.diag(d[f]), rhs)
+            if self.cfg.max_step is not None:
+                longest = np.max(np.abs(dz[f]) / self.scale[f]) if f.any() else 0.0
+                if longest > self.cfg.max_step:
+                    dz[f] *= self.cfg.max_step / longest
+            crossing = f & ((z + dz < self.lo) | (z + dz > self.hi))
+            if not crossing.any():
+                break
+            dz[crossing] = np.clip(z + dz, self.lo, self.hi)[crossing] - z[crossing]
+            at_bound |= crossing
+        return np.clip(z + dz, self.lo, self.hi) - z
 
     def length(self, dz: np.ndarray) -> float:
         """Step length in prior-std units (2-norm)."""

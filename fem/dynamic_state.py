@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from fem.errors import UserError
+from fem.speed_profile import SpeedProfile, grid_positions
 
 if TYPE_CHECKING:
     import xarray as xr
@@ -37,7 +38,9 @@ def _array(dim: str, units: str, dtype: type) -> Any:
 class DynamicState:
     """State of a run after ``step`` steps of ``time_step`` (s) from ``x_start`` (m).
 
-    The pantograph is at ``x_start + speed * step * time_step``. Arrays (SI units):
+    The pantograph is at ``x_start + speed * step * time_step``, or, with a ``speed_profile``
+    (``fem.speed_profile``; ``speed`` is then the run's nominal speed), where the profile puts
+    it after ``step`` steps from ``x_start``. Arrays (SI units):
     ``q, qd, qdd`` (n_modes,) modal coordinates and their rates (kg^0.5 m, /s, /s^2);
     ``z, zd, zdd`` (3,) pantograph head, upper and lower frame displacements (m, m/s, m/s^2);
     ``contact`` (2,) uint8 contact closed per wire; ``slack`` (n_d,) uint8 dropper slack
@@ -47,6 +50,7 @@ class DynamicState:
     known: static height (m) and slope (1) of each contact wire at ``x`` in the run that saved
     the state, so a restart on another static state can carry the pantograph over to it
     (``fem.dynamics.follow_static_change``); a state file without it restarts unchanged.
+    A restart continues on the saved run's positions: the profile travels with the state.
     """
 
     step: int
@@ -65,6 +69,7 @@ class DynamicState:
     window: np.ndarray = _array("state_two", "1", np.int64)
     slack_count: np.ndarray = _array("state_dropper", "1", np.int64)
     wire_static: np.ndarray | None = None
+    speed_profile: SpeedProfile | None = None
 
     def __post_init__(self) -> None:
         for name, dtype in ARRAY_DTYPES.items():
@@ -84,7 +89,20 @@ class DynamicState:
     @property
     def x(self) -> float:
         """Pantograph position (m)."""
-        return self.x_start + self.speed * self.time
+        if self.speed_profile is None:
+            return self.x_start + self.speed * self.time
+        return float(self.positions(self.step)[-1])
+
+    @property
+    def speed_now(self) -> float:
+        """Pantograph speed at :attr:`x` (m/s)."""
+        if self.speed_profile is None:
+            return self.speed
+        return float(self.speed_profile.speed_at(self.x))
+
+    def positions(self, n_end: int) -> np.ndarray:
+        """(n_end + 1,) pantograph positions (m) of steps 0..n_end of this run's grid."""
+        return grid_positions(self.x_start, self.speed, self.time_step, n_end, self.speed_profile)
 
     def copy(self) -> DynamicState:
         """A deep copy (the kernel advances a state in place)."""
@@ -108,6 +126,10 @@ class DynamicState:
         if self.wire_static is not None:
             ds["state_wire_static"] = (("wire", "state_two"), self.wire_static,
                                        {"units": "m, 1 (height, slope)"})  # fmt: skip
+        if self.speed_profile is not None:
+            p = self.speed_profile
+            ds["state_profile_x"] = ("state_profile", np.array(p.x), {"units": "m"})
+            ds["state_profile_speed"] = ("state_profile", np.array(p.v), {"units": "m s-1"})
         return ds
 
     @staticmethod
@@ -130,6 +152,10 @@ class DynamicState:
         kw.update({k: cast(ds.attrs[f"state_{k}"]) for k, cast in _ATTRS.items()})
         if "state_wire_static" in ds:
             kw["wire_static"] = ds["state_wire_static"].values.copy()
+        if "state_profile_x" in ds:
+            kw["speed_profile"] = SpeedProfile.from_arrays(
+                ds["state_profile_x"].values, ds["state_profile_speed"].values, source
+            )
         state = DynamicState(**kw)
         n_file = ds.attrs.get("state_n_modes", state.n_modes)
         if int(n_file) != state.n_modes:

@@ -171,7 +171,8 @@ def _simulate(
             x_start = state.x_start
         if x_end is None:  # the default end, kept inside the wires
             x_end = min(time_grid(case).x_end, xw1 - 1e-6)
-        grid = time_grid(case, speed_kmh=v_kmh, time_step=dt, x_start=x_start, x_end=x_end)
+        grid = time_grid(case, speed_kmh=v_kmh, time_step=dt, x_start=x_start, x_end=x_end,
+                         profile=rs.speed_profile)  # fmt: skip
         xs, xe, n_total = grid.x_start, grid.x_end, grid.n_steps
         if not xw0 <= xs < xe < xw1:
             raise UserError(
@@ -186,6 +187,7 @@ def _simulate(
                 z=z0, zd=np.zeros(3), zdd=np.zeros(3), contact=(F0w > 0).astype(np.uint8),
                 slack=sys.act_static.copy(), window=np.zeros(2, dtype=np.int64),
                 slack_count=np.zeros(len(sys.d_x), dtype=np.int64),
+                speed_profile=rs.speed_profile,
             )  # fmt: skip
             # consistent catenary accelerations: the contact forces act from t = 0
             for w in range(2):
@@ -202,6 +204,8 @@ def _simulate(
         else:
             if abs(state.time_step - dt) > 0 or abs(state.speed - v) > 1e-12:
                 raise UserError("simulate: state: time_step and speed must equal the saved run's")
+            if state.speed_profile != rs.speed_profile:
+                raise UserError("simulate: state: speed_profile must equal the saved run's")
             if state.n_modes != sys.n_modes or len(state.slack) != len(sys.d_x):
                 raise UserError(
                     "simulate: state: n_modes / slack setting differ from the saved run"
@@ -225,7 +229,10 @@ def _simulate(
         run_state = state.copy()  # the kernel advances it in place
         saved = None
         if save_state_at is not None:
-            n_save = int(np.ceil((save_state_at - xs) / (v * dt) - 1e-9)) - state.step
+            if rs.speed_profile is None:
+                n_save = int(np.ceil((save_state_at - xs) / (v * dt) - 1e-9)) - state.step
+            else:  # the first step at or past save_state_at
+                n_save = int(np.searchsorted(grid.positions, save_state_at - 1e-9)) - state.step
             if not 0 < n_save < n_run:
                 raise UserError(f"simulate: save_state_at: {save_state_at} m is outside the run")
             o1 = run_modal(sys, run_state, n_save, **windows)
@@ -268,7 +275,8 @@ def _simulate(
         counts = np.zeros(len(model.mesh.dropper_x), dtype=np.int64)
         if rs.slack and len(geo.d_x):
             counts[geo.d_order] = slack_count
-        ds = _build_dataset(model, steps, dt, xs, v, F, Z, WZ, UP, NS, counts, masts)
+        x_steps = xs + v * (steps * dt) if rs.speed_profile is None else grid.positions[steps]
+        ds = _build_dataset(model, steps, dt, x_steps, F, Z, WZ, UP, NS, counts, masts)
         if history is not None:
             keep = history.time.values < steps[0] * dt - 0.5 * dt
             hist = history.drop_vars(
@@ -285,7 +293,9 @@ def _simulate(
             n_modes=int(sys.n_modes),
             speed_kmh=v_kmh,
             x_start_m=xs,
-            x_end_m=float(xs + v * n_total * dt),
+            x_end_m=float(
+                xs + v * n_total * dt if rs.speed_profile is None else grid.positions[n_total]
+            ),  # fmt: skip
             restart_x_m=float(state.x) if first is None else float("nan"),
             h_ref_m=float(state.h_ref),
             active_set_failures=int(n_fail),
@@ -300,6 +310,10 @@ def _simulate(
             float32_rows=int(bool(rs.float32_rows)),
             basis_fingerprint=str(getattr(basis, "fingerprint", "")),
         )
+        if rs.speed_profile is not None:
+            ds["speed"] = ("time", np.asarray(rs.speed_profile.speed_at(ds.x.values)),
+                           _at("m s-1", "pantograph speed (the run's speed profile)"))  # fmt: skip
+            ds.attrs["speed_profile"] = 1
         if saved is not None:
             ds = ds.merge(saved.to_dataset(), combine_attrs="override")
             ds.attrs.update(saved.to_dataset().attrs)
@@ -311,7 +325,7 @@ def _at(units: str, long_name: str = "") -> dict:
     return {"units": units, "long_name": long_name} if long_name else {"units": units}
 
 
-def _build_dataset(model, steps, dt, xs, v, F, Z, WZ, UP, NS, counts, masts) -> xr.Dataset:
+def _build_dataset(model, steps, dt, x_steps, F, Z, WZ, UP, NS, counts, masts) -> xr.Dataset:
     mesh = model.mesh
     t = steps * dt
     tw, twm = ("time", "wire"), ("time", "mast", "wire")
@@ -337,7 +351,7 @@ def _build_dataset(model, steps, dt, xs, v, F, Z, WZ, UP, NS, counts, masts) -> 
         },
         coords={
             "time": ("time", t, _at("s")),
-            "x": ("time", xs + v * t, _at("m", "pantograph position")),
+            "x": ("time", x_steps, _at("m", "pantograph position")),
             "wire": ("wire", np.array([1, 2]), _at("1")),
             "panto_dof": ("panto_dof", PANTO_DOFS),
             "mast": ("mast", masts, _at("1")),

@@ -268,7 +268,7 @@ def batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work
     empty = np.zeros(0)
     nsa = arms.x.shape[0]
     for s in range(run.n_steps):
-        x = run.x_start + run.speed * ((run.first_step + s + 1) * dt)
+        x = run.x[run.first_step + s + 1]
         lo_u = droppers.x.shape[0]
         hi_u = 0
         for c in range(nk):

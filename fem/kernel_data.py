@@ -51,15 +51,16 @@ class ModalStep(NamedTuple):
 class Run(NamedTuple):
     """Time grid and windows: step k of this call is at time ``(first_step + k + 1) dt``.
 
-    dt (s), speed (m/s), x_start (m, pantograph at step 0), first_step, n_steps;
+    dt (s); x (m): the pantograph position of every step of the run's grid from step 0 (at
+    least ``first_step + n_steps + 1``; ``fem.time_grid.TimeGrid.positions``); first_step,
+    n_steps;
     window_behind, window_ahead (m): droppers monitored in ``[x - behind, x + ahead]``;
     window_steady_arm (m): steady arms with ``|x_sa - x| <= window`` report uplift;
     max_iter: active-set iterations per step before the step counts as failed.
     """
 
     dt: float
-    speed: float
-    x_start: float
+    x: np.ndarray
     first_step: int
     n_steps: int
     window_behind: float

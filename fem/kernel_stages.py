@@ -505,7 +505,7 @@ def time_loop(modal, wires, droppers, arms, panto, run, state, out, work):
     dt = run.dt
     n_fail = 0
     for s in range(run.n_steps):
-        x = run.x_start + run.speed * ((run.first_step + s + 1) * dt)
+        x = run.x[run.first_step + s + 1]
         locate_contact(wires, x, point)
         lo, m = dropper_window(droppers, state.slack, state.window, x, run)
         step_flexibility(modal, wires, droppers, point, lo, m, flex)

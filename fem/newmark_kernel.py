@@ -231,10 +231,12 @@ def initial_state(
     qd=None,
     z=None,
     contact: bool = True,
+    speed_profile=None,
 ) -> DynamicState:
     """A state at step 0 at rest (or with given q, qd, z); accelerations zero (the caller
     makes them consistent with the forces at t = 0). ``time_step`` (s), ``speed`` (m/s),
-    ``x_start`` (m): the run's time grid; ``h_ref`` (m): head height at z = 0."""
+    ``x_start`` (m), ``speed_profile`` (``fem.speed_profile.SpeedProfile`` or None: constant
+    ``speed``): the run's time grid; ``h_ref`` (m): head height at z = 0."""
     n = sys.n_modes
     return DynamicState(
         step=0,
@@ -252,6 +254,7 @@ def initial_state(
         slack=np.array(sys.act_static, dtype=np.uint8),
         window=np.zeros(2, dtype=np.int64),
         slack_count=np.zeros(sys.d_x.shape[0], dtype=np.int64),
+        speed_profile=speed_profile,
     )
 
 
@@ -308,7 +311,7 @@ def _shared_tuples(
 ) -> tuple:
     """(ModalStep, ContactWires, Droppers, SteadyArms, Pantograph, Run) of a run of ``sys``
     from ``state`` (its time grid and ``h_ref``; the static arrays are the system's)."""
-    dt, speed, x0 = float(state.time_step), float(state.speed), float(state.x_start)
+    dt = float(state.time_step)
     shapes, row_uz, row_beta, sa_row, dropper_rows = sys.kernel_arrays(float32_rows)
     g = newmark_coefficients(sys.omega2, sys.cdamp, dt)
     c_q, c_qd = predictor_coefficients(g, sys.cdamp, dt)
@@ -352,8 +355,7 @@ def _shared_tuples(
     )
     run = kd.Run(
         dt=dt,
-        speed=speed,
-        x_start=x0,
+        x=np.ascontiguousarray(state.positions(int(state.step) + int(n_steps))),
         first_step=int(state.step),
         n_steps=int(n_steps),
         window_behind=float(window_behind),
@@ -362,6 +364,15 @@ def _shared_tuples(
         max_iter=int(max_iter),
     )
     return modal, wires, droppers, arms, panto, run
+
+
+def _check_path(sys: ModalSystem, run) -> None:
+    """Refuse a run whose pantograph leaves a contact wire (ValueError)."""
+    x_first, x_last = float(run.x[run.first_step]), float(run.x[run.first_step + run.n_steps])
+    for w in range(2):
+        nx = sys.node_x[sys.wire_start[w] : sys.wire_start[w + 1]]
+        if not (nx[0] <= x_first and x_last < nx[-1]):
+            raise ValueError(f"pantograph path [{x_first}, {x_last}] m leaves contact wire {w + 1}")
 
 
 def run_modal(
@@ -379,7 +390,8 @@ def run_modal(
 ) -> KernelOutput:
     """Advance ``state`` in place by ``n_steps`` steps of ``state.time_step`` (s).
 
-    The pantograph is at ``x = state.x_start + state.speed * step * state.time_step`` (m).
+    The pantograph is where ``state``'s grid puts each step (``DynamicState.positions``: at
+    ``x = state.x_start + state.speed * step * state.time_step`` (m) at constant speed).
     With ``pantograph=False`` the contact forces are the constant ``prescribed_force`` (N per
     wire, up on the wire) and the pantograph is not integrated. Accelerations in ``state``
     must be consistent with the forces at its time (zero at rest in the static state).
@@ -387,7 +399,6 @@ def run_modal(
     float32 (default; modal states and sums stay float64; about half the memory traffic per
     step). False: float64 rows. ``state.slack_count`` accumulates the transitions.
     """
-    dt, speed, x0 = float(state.time_step), float(state.speed), float(state.x_start)
     if state.n_modes != sys.n_modes or state.slack.shape[0] != sys.d_x.shape[0]:
         raise ValueError(
             f"state has {state.n_modes} modes and {state.slack.shape[0]} droppers, the system "
@@ -407,11 +418,7 @@ def run_modal(
         n_slack=np.zeros(n_steps, dtype=np.int32),
         n_iter=np.zeros(n_steps, dtype=np.int32),
     )
-    x_last = x0 + speed * (state.step + n_steps) * dt
-    for w in range(2):
-        nx = sys.node_x[sys.wire_start[w] : sys.wire_start[w + 1]]
-        if not (nx[0] <= x0 + speed * state.step * dt and x_last < nx[-1]):
-            raise ValueError(f"pantograph path [{x0}, {x_last}] m leaves contact wire {w + 1}")
+    _check_path(sys, run)
     arrays = kd.StateArrays(*(getattr(state, name) for name in kd.StateArrays._fields))
     work = _work_arrays(sys.n_modes, sys.d_x.shape[0], nsa, sys.wire_start)
     n_fail = time_loop(modal, wires, droppers, arms, panto, run, arrays, out, work)
@@ -471,8 +478,8 @@ def run_modal_batch(
             a, b = getattr(s_c, name), getattr(sys, name)
             if a is not b and not np.array_equal(a, b):
                 raise ValueError(f"run_modal_batch: candidate {c}: {name} differs from the batch's")
-        grid = (st.step, st.time_step, st.speed, st.x_start)
-        if grid != (st0.step, st0.time_step, st0.speed, st0.x_start):
+        grid = (st.step, st.time_step, st.speed, st.x_start, st.speed_profile)
+        if grid != (st0.step, st0.time_step, st0.speed, st0.x_start, st0.speed_profile):
             raise ValueError(f"run_modal_batch: candidate {c}: another time grid")
         if st.n_modes != sys.n_modes or st.slack.shape[0] != sys.d_x.shape[0]:
             raise ValueError(f"run_modal_batch: candidate {c}: state does not fit the system")
@@ -481,12 +488,7 @@ def run_modal_batch(
         window_behind=window_behind, window_ahead=window_ahead, window_sa=window_sa,
         max_iter=max_iter, float32_rows=float32_rows,
     )  # fmt: skip
-    x0, speed, dt = float(st0.x_start), float(st0.speed), float(st0.time_step)
-    x_last = x0 + speed * (st0.step + n_steps) * dt
-    for w in range(2):
-        nx = sys.node_x[sys.wire_start[w] : sys.wire_start[w + 1]]
-        if not (nx[0] <= x0 + speed * st0.step * dt and x_last < nx[-1]):
-            raise ValueError(f"pantograph path [{x0}, {x_last}] m leaves contact wire {w + 1}")
+    _check_path(sys, run)
     nd, nsa, n = sys.d_x.shape[0], sys.sa_x.shape[0], sys.n_modes
 
     def stack(name, src):

@@ -55,6 +55,6 @@ def follow_static_change(state: DynamicState, geo: PathGeometry, pm) -> DynamicS
     unit = np.linalg.solve(a, np.array([kc, 0.0, 0.0]))  # response to 1 m of imposed height
     out = state.copy()
     out.z = out.z + unit * float(dh[touched].sum())
-    out.zd = out.zd + unit * state.speed * float(dslope[touched].sum())
+    out.zd = out.zd + unit * state.speed_now * float(dslope[touched].sum())
     out.wire_static = now
     return out

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from fem.speed_profile import SpeedProfile
+
 
 @dataclass(frozen=True)
 class RunSettings:
@@ -16,7 +18,10 @@ class RunSettings:
 
     Attributes
     ----------
-    speed_kmh : km/h (None: the case's).
+    speed_kmh : km/h (None: the case's); with a ``speed_profile``, the run's nominal speed.
+    speed_profile : v(x), m/s against m (``fem.speed_profile.SpeedProfile``) that sets the
+        pantograph position of every step; it must cover the run. None: constant
+        ``speed_kmh``. A restart must use the profile of the run it continues.
     n_modes : the lowest modes of the basis used (None: all).
     time_step : s (None: the case's).
     x_start : m, contact start (None: the case's ``contact_start_mast``; a restart keeps the
@@ -42,6 +47,7 @@ class RunSettings:
     """
 
     speed_kmh: float | None = None
+    speed_profile: SpeedProfile | None = None
     n_modes: int | None = None
     time_step: float | None = None
     x_start: float | None = None

@@ -147,11 +147,13 @@ def check_profile(
             )
 
 
-def read_speed_profile(path: str | Path) -> SpeedProfile:
+def read_speed_profile(path: str | Path, run: tuple[float, float] | None = None) -> SpeedProfile:
     """A speed profile from a CSV file: a header line naming the columns ``x`` (m) and
     ``speed_kmh`` (km/h), then one knot per row (``#`` lines are comments). A missing,
     non-numeric, zero or negative speed, or an x that does not increase, is a UserError naming
-    the file and the row (its line number in the file); fewer than 2 rows too."""
+    the file and the row (its line number in the file); fewer than 2 rows too. With ``run``
+    (x_start, x_end in m), a profile that does not cover the run is one too (its first or
+    last row named)."""
     path = Path(path)
     src = str(path)
     if not path.exists():
@@ -180,6 +182,16 @@ def read_speed_profile(path: str | Path) -> SpeedProfile:
         rows.append(n)
     x, v = np.array(xs), np.array(vs)
     check_profile(x, v, src, lambda i: f"line {rows[i]}", ("km/h", 3.6))
+    if run is not None and x[0] > run[0]:
+        raise UserError(
+            f"{src}: line {rows[0]}: the profile starts at x {x[0]:g} m, after the run's start "
+            f"{run[0]:g} m"
+        )
+    if run is not None and x[-1] < run[1]:
+        raise UserError(
+            f"{src}: line {rows[-1]}: the profile ends at x {x[-1]:g} m, before the run's end "
+            f"{run[1]:g} m"
+        )
     return SpeedProfile(tuple(x), tuple(v))
 
 

@@ -10,8 +10,10 @@ force is the model's plus ``offset``. So the prediction at a record position is
 with analytic derivatives from the simulated dF/dx (:func:`alignment_jacobian`). The anchor is
 the centre of the record's sector, which decorrelates shift and stretch.
 
-A record whose speed varies by more than 2 % over the sector is refused
-(:func:`check_speed_variation`): the model runs at one speed.
+A record whose speed varies is not refused: its speed profile drives the forward
+(``inverse.reference``, ``docs/records.md``). :func:`check_speed_variation` measures the
+variation of a record's speed over a sector (windowed, so odometry noise is not counted), for a
+caller that needs one speed.
 """
 
 from __future__ import annotations

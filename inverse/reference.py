@@ -17,12 +17,18 @@ Accepted files:
   ``lowpass_order`` (files written by this tool do); a ``contact_force`` with these attributes
   is a filtered force too. ``contact_force_filtered`` is used when its filter is known, else
   ``contact_force``; a filtered force of unknown filter alone is refused. Speed: attribute
-  ``speed_kmh`` (km/h) or ``speed`` (m/s), or a variable ``speed`` with units ``m/s`` or
-  ``km/h``.
-- CSV: a header row with ``x`` or ``time`` and ``contact_force`` (N); comment lines before it may
-  state ``# speed_kmh = 192``, ``# speed = 53.33`` (m/s), ``# units = N``, and for a filtered
-  force ``# lowpass_hz = 20``, ``# lowpass_kind = butterworth-zero-phase`` and
-  ``# lowpass_order = 4``.
+  ``speed_kmh`` (km/h) or ``speed`` (m/s) (the nominal speed), and/or a variable ``speed``
+  along the samples with units ``m/s`` or ``km/h``.
+- CSV: a header row with ``x`` or ``time`` and ``contact_force`` (N), optionally ``speed_kmh``
+  (km/h) or ``speed`` (m/s) per sample; comment lines before it may state ``# speed_kmh =
+  192``, ``# speed = 53.33`` (m/s), ``# units = N``, and for a filtered force ``# lowpass_hz =
+  20``, ``# lowpass_kind = butterworth-zero-phase`` and ``# lowpass_order = 4``.
+
+Varying speed: a record with a time and a position column (speed = dx/dt, central differences)
+or a speed column gives its speed at every sample; when these speeds spread by more than
+:data:`SPEED_TOLERANCE_KMH` the record has a speed profile v(x) (:attr:`Reference.profile`,
+knots at the samples), which the forward follows; its samples are uniform in time and filtered
+on time. A missing, zero or negative speed is a one-line error naming the file and the row.
 
 Samples must be uniform in time (spacing within 1 % of its median). A force in kN is refused
 (convert it to N, i.e. multiply by 1000, and set units to 'N').
@@ -41,7 +47,6 @@ from pathlib import Path
 import numpy as np
 
 from common.errors import UserError
-from inverse.nuisance import check_speed_variation
 from inverse.record_filter import (
     FIELDS,
     RecordFilter,
@@ -76,6 +81,7 @@ class RawRecord:
     lowpass: RecordFilter | None = None  # the filter the force went through; None = raw
     column: str = "contact_force"  # the variable or column the force came from
     time: np.ndarray | None = None  # (n,) s, when the record has time beside x
+    speed_samples: np.ndarray | None = None  # (n,) m/s per sample (speed column, or dx/dt)
 
     @property
     def form(self) -> str:
@@ -99,6 +105,8 @@ class Reference:
     simulated_filter : a further filter the simulated force must go through to be compared
         (a record filtered by another filter than the model's), None = none.
     record_dt : s between the record's samples (its raw noise is white at that spacing).
+    profile : the record's speed profile, knots (x m, v m/s) at its samples, when its speed
+        varies (module doc); None: constant :attr:`speed`, which is otherwise the nominal one.
     """
 
     x: np.ndarray
@@ -110,6 +118,7 @@ class Reference:
     record_filter: RecordFilter | None = None
     simulated_filter: RecordFilter | None = None
     record_dt: float | None = None
+    profile: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def fingerprint(self) -> str:
@@ -121,6 +130,8 @@ class Reference:
         h.update(np.array([*self.sector, self.speed], dtype=float).tobytes())
         if self.simulated_filter is not None:
             h.update(self.simulated_filter.describe().encode())
+        if self.profile is not None:
+            h.update(np.ascontiguousarray(np.concatenate(self.profile), dtype=float).tobytes())
         return h.hexdigest()
 
     def simulated(self, force: np.ndarray) -> np.ndarray:
@@ -130,6 +141,29 @@ class Reference:
             return force
         dt = float(np.median(np.diff(self.x))) / self.speed
         return self.simulated_filter.apply(force, dt)
+
+
+def _speed_scale(src: str, name: str, units: str | None) -> float:
+    """m/s per unit of a speed attribute, variable or column ``name`` with ``units``."""
+    u = (units or "").strip().lower().replace(" ", "")
+    if name.endswith("_kmh") or u in ("km/h", "kmh", "km h-1", "kmh-1", "km.h-1"):
+        return 1 / 3.6
+    if u in ("", "m/s", "ms-1", "m.s-1", "ms^-1"):
+        return 1.0
+    raise UserError(f"{src}: {name}: units must be 'm/s' or 'km/h', got {units!r}")
+
+
+def _speed_samples(src: str, name: str, values, scale: float, row=None) -> np.ndarray:
+    """(n,) m/s of a speed variable or column; a missing, zero or negative value is a
+    UserError naming the row (``row(i)``, default ``f"sample {i}"``)."""
+    v = np.asarray(values, dtype=float).ravel() * scale
+    where = (lambda i: f"sample {i}") if row is None else row
+    bad = np.flatnonzero(~np.isfinite(v) | (v <= 0))
+    if bad.size:
+        i = int(bad[0])
+        what = "missing" if not np.isfinite(v[i]) else f"{v[i] / scale:g}, must be > 0"
+        raise UserError(f"{src}: {where(i)}: {name}: speed {what}")
+    return v
 
 
 def _speed_from_attr(src: str, name: str, value, units: str | None) -> float:
@@ -207,7 +241,11 @@ def _read_netcdf(path: Path) -> RawRecord:
             speed = _speed_from_attr(src, "speed_kmh", ds.attrs["speed_kmh"], "km/h")
         elif "speed" in ds.attrs:
             speed = _speed_from_attr(src, "speed", ds.attrs["speed"], "m/s")
-        elif "speed" in ds.variables:
+        samples = None
+        if "speed" in ds.variables and ds["speed"].dims == (dim,):
+            scale = _speed_scale(src, "speed", ds["speed"].attrs.get("units"))
+            samples = _speed_samples(src, "speed", ds["speed"].values, scale)
+        elif "speed" in ds.variables and speed is None:
             speed = _speed_from_attr(
                 src, "speed", ds["speed"].values, ds["speed"].attrs.get("units")
             )
@@ -215,7 +253,7 @@ def _read_netcdf(path: Path) -> RawRecord:
         time = None
         if coord == "x" and "time" in ds.variables and ds["time"].dims == (dim,):
             time = np.asarray(ds["time"].values, dtype=float)
-        return RawRecord(src, coord, values, force, speed, lowpass, var, time)
+        return RawRecord(src, coord, values, force, speed, lowpass, var, time, samples)
 
 
 def _variable_filter(src: str, var: str, da) -> RecordFilter | None:
@@ -246,8 +284,11 @@ def _netcdf_force(src: str, ds) -> tuple[str, RecordFilter | None]:
     raise UserError(f"{src}: needs a variable 'contact_force' (raw) or 'contact_force_filtered'")
 
 
-def _csv_numbers(src: str, line: int, row: str, header: list[str]) -> list[float]:
-    """The numbers of one CSV row; a bad cell is an error naming its line and column."""
+def _csv_numbers(
+    src: str, line: int, row: str, header: list[str], blank: tuple[str, ...] = ()
+) -> list[float]:
+    """The numbers of one CSV row; a bad cell is an error naming its line and column (an empty
+    cell of a column in ``blank`` reads as NaN, for its own check)."""
     cells = [c.strip() for c in row.split(",")]
     if len(cells) != len(header):
         raise UserError(
@@ -255,6 +296,9 @@ def _csv_numbers(src: str, line: int, row: str, header: list[str]) -> list[float
         )
     out = []
     for name, cell in zip(header, cells, strict=True):
+        if not cell and name.lower() in blank:
+            out.append(float("nan"))
+            continue
         try:
             out.append(float(cell))
         except ValueError:
@@ -306,7 +350,10 @@ def _read_csv(path: Path, speed_kmh_cli: float | None) -> RawRecord:
     if coord is None:
         raise UserError(f"{src}: header: needs a column 'x' (m) or 'time' (s), got {header}")
     _check_units(src, "units", meta.get("units"))
-    data = np.array([_csv_numbers(src, n, row, header) for n, row in body[1:]], dtype=float)
+    speed_cols = [c for c in ("speed_kmh", "speed") if c in lower]
+    data = np.array(
+        [_csv_numbers(src, n, row, header, tuple(speed_cols)) for n, row in body[1:]], dtype=float
+    )
     if data.ndim != 2 or data.shape[0] < 2:
         raise UserError(f"{src}: needs at least two rows of {len(header)} numbers")
     speed = None
@@ -317,30 +364,48 @@ def _read_csv(path: Path, speed_kmh_cli: float | None) -> RawRecord:
     elif speed_kmh_cli is not None:
         speed = speed_kmh_cli / 3.6
     time = data[:, lower.index("time")] if coord == "x" and "time" in lower else None
+    samples = None
+    if speed_cols:
+        name = speed_cols[0]
+        lines = [n for n, _row in body[1:]]
+        scale = _speed_scale(src, name, None)
+        samples = _speed_samples(
+            src, name, data[:, lower.index(name)], scale, lambda i: f"line {lines[i]}"
+        )
     return RawRecord(
         src, coord, data[:, lower.index(coord)], data[:, lower.index(column)], speed, lowpass,
-        column, time,
+        column, time, samples,
     )  # fmt: skip
 
 
 def read_record(path: str | os.PathLike, speed_kmh: float | None = None) -> RawRecord:
     """Read a reference record (netCDF ``.nc`` or ``.csv``); ``speed_kmh`` if the file has none.
 
-    A record with both a position and a time column has its speed checked from them
-    (:func:`inverse.nuisance.check_speed_variation`, over the whole record)."""
+    A record with both a position and a time column has its speed per sample from them
+    (``dx/dt``, central differences; time must increase strictly), unless a speed column
+    gives it."""
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: reference file not found")
     rec = _read_csv(path, speed_kmh) if path.suffix.lower() == ".csv" else _read_netcdf(path)
-    if rec.time is not None and rec.coord == "x":
-        check_speed_variation(rec.source, rec.time, rec.values, (rec.values[0], rec.values[-1]))
     if rec.speed is None and speed_kmh is not None:
         rec = dataclasses.replace(rec, speed=speed_kmh / 3.6)
     if rec.values.size < 2 or np.any(np.diff(rec.values) <= 0):
         raise UserError(f"{rec.source}: {rec.coord}: must be strictly increasing (>= 2 samples)")
     if not np.all(np.isfinite(rec.force)):
         raise UserError(f"{rec.source}: contact_force: contains NaN or infinite values")
+    if rec.time is not None and rec.speed_samples is None:
+        d = np.diff(rec.time)
+        if d.size and not np.all(d > 0):
+            i = int(np.flatnonzero(~(d > 0))[0]) + 1
+            raise UserError(f"{rec.source}: sample {i}: time does not increase")
+        rec = dataclasses.replace(rec, speed_samples=np.gradient(rec.values, rec.time))
     return rec
+
+
+def _varies(samples: np.ndarray | None) -> bool:
+    """Whether per-sample speeds (m/s) spread by more than :data:`SPEED_TOLERANCE_KMH`."""
+    return samples is not None and 3.6 * float(np.ptp(samples)) > SPEED_TOLERANCE_KMH
 
 
 def load_reference(
@@ -374,8 +439,12 @@ def load_reference(
             raise UserError(
                 f"{src}: speed: file says {rec.speed * 3.6:.2f} km/h, command line {speed_kmh} km/h"
             )
+    varying = _varies(rec.speed_samples)
+    if rec.speed is None and not varying:
+        if rec.coord == "time" and rec.speed_samples is not None:
+            rec = dataclasses.replace(rec, speed=float(np.mean(rec.speed_samples)))
     if rec.speed is None:
-        if rec.coord == "time":
+        if rec.coord == "time" and not varying:
             raise UserError(
                 f"{src}: speed: a time-based record needs a speed (file attribute speed_kmh, "
                 "or --speed on the command line)"
@@ -388,6 +457,8 @@ def load_reference(
             f"{src}: speed: {speed * 3.6:.2f} km/h differs from the case speed "
             f"{case_speed_kmh:.2f} km/h by more than {SPEED_TOLERANCE_KMH} km/h"
         )
+    if varying:
+        return _load_profiled(rec, grid_x, sector, speed, x_at_t0, cutoff_hz)
     xr_ = rec.values if rec.coord == "x" else x_at_t0 + speed * rec.values
     grid_x = np.asarray(grid_x, dtype=float)
     x0, x1 = float(sector[0]), float(sector[1])
@@ -428,6 +499,58 @@ def load_reference(
     return Reference(
         grid_x.copy(), on_grid, (x0, x1), float(speed), src, rec.form, rec.lowpass, further,
         float(record_dt),
+    )  # fmt: skip
+
+
+def _load_profiled(
+    rec: RawRecord,
+    grid_x: np.ndarray,
+    sector: tuple[float, float],
+    speed: float,
+    x_at_t0: float,
+    cutoff_hz: float,
+) -> Reference:
+    """:func:`load_reference` of a record whose speed varies: its times (given, or
+    ``t = int dx / v`` on a record by position, trapezoidal) must be uniform; the force is
+    filtered on time and put on ``grid_x`` by position (cubic spline); the profile's knots are
+    the samples' (x, v)."""
+    v = rec.speed_samples
+    if rec.coord == "time":
+        t = rec.values
+        x = x_at_t0 + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    else:
+        x = rec.values
+        t = rec.time
+        if t is None:
+            t = np.concatenate([[0.0], np.cumsum(2.0 * np.diff(x) / (v[1:] + v[:-1]))])
+    on_time = dataclasses.replace(rec, coord="time", values=t)
+    record_dt = _uniform_spacing(on_time)
+    x0, x1 = float(sector[0]), float(sector[1])
+    if x[0] > x0 or x[-1] < x1:
+        raise UserError(
+            f"{rec.source}: {rec.coord}: record covers x {x[0]:.2f}..{x[-1]:.2f} m, shorter "
+            f"than the analysis sector x {x0:.2f}..{x1:.2f} m"
+        )
+    model = model_filter(cutoff_hz)
+    _check_form(rec, record_dt, model)
+    if rec.lowpass is not None and rec.lowpass.same_as(model):
+        force, further = rec.force, None
+    else:
+        if not 0.0 < cutoff_hz < 0.5 / record_dt:
+            raise UserError(
+                f"{rec.source}: time: samples every {record_dt:.6g} s are too sparse for the "
+                f"{cutoff_hz:g} Hz filter (the record must be sampled above {2 * cutoff_hz:g} Hz)"
+            )
+        force, further = model.apply(rec.force, record_dt), rec.lowpass
+    from scipy.interpolate import CubicSpline
+
+    grid_x = np.asarray(grid_x, dtype=float)
+    inside = (grid_x >= x[0]) & (grid_x <= x[-1])
+    on_grid = np.full(grid_x.shape, np.nan)
+    on_grid[inside] = CubicSpline(x, force)(grid_x[inside])
+    return Reference(
+        grid_x.copy(), on_grid, (x0, x1), float(speed), rec.source, rec.form, rec.lowpass,
+        further, float(record_dt), (x.copy(), v.copy()),
     )  # fmt: skip
 
 

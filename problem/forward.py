@@ -31,6 +31,7 @@ import xarray as xr
 from mpi4py import MPI
 
 from fem.model import Model
+from fem.speed_profile import SpeedProfile
 from fem.static import StaticState
 from fem.time_grid import time_grid
 from inverse.evaluator import EvalRequest, ForwardResult
@@ -57,6 +58,9 @@ class CatenaryForward:
         The run at the case speed gives ``ForwardResult.force`` and ``"contact_height"``;
         another speed v gives the observables :func:`force_key` (v) and
         :func:`height_key` (v), on its own grid :func:`speed_grid` (v).
+    speed_profile : v(x) the runs at the case speed follow (``fem.speed_profile.SpeedProfile``,
+        a record's, :func:`record_profile`; the case speed is then the nominal one), for
+        reference-matched candidates, incumbents and Jacobian columns alike. None: constant.
     """
 
     def __init__(
@@ -72,8 +76,10 @@ class CatenaryForward:
         survey_points: list | tuple = (),
         speeds_kmh: list | tuple | None = None,
         global_names: list | tuple = (),
+        speed_profile=None,
     ):
         self.setup = setup
+        self.speed_profile = speed_profile
         self.layout = layout
         self.x_grid = np.asarray(x_grid, float)
         full = setup.layout_full
@@ -178,6 +184,7 @@ class CatenaryForward:
         s = self.setup
         settings = RunSettings(
             speed_kmh=None if speed_kmh is None else float(speed_kmh),
+            speed_profile=self.speed_profile if speed_kmh is None else None,
             n_modes=s.n_modes,
             x_end=x_end,
             float32_rows=not float64,  # float64: the exact modal algebra (GN's Jacobian columns)
@@ -287,6 +294,7 @@ class CatenaryForward:
         for v in self.speeds_kmh:
             at_case = force_key(v, case_kmh) == "force"
             settings = RunSettings(speed_kmh=None if at_case else float(v), n_modes=s.n_modes,
+                                   speed_profile=self.speed_profile if at_case else None,
                                    x_end=x_end, float32_rows=False)  # fmt: skip
             base = self._incumbent_run(inc, reqs[0].restart_x, True, None if at_case else v,
                                        settings, g)  # fmt: skip
@@ -401,6 +409,24 @@ class CatenaryForward:
         return ForwardResult(force, time.perf_counter() - t0, info, obs)
 
 
+def record_profile(reference, case) -> list | None:
+    """The ``[x (m), v (m/s)]`` knots of a record's speed profile for the forward (None: the
+    record's speed is constant): the record's samples without the knots that lie on the line
+    of their neighbours, held at the end speeds out to the case's first and last mast (a run
+    starts at the contact-start mast, maybe before the record)."""
+    if getattr(reference, "profile", None) is None:
+        return None
+    x, v = reference.profile
+    p = SpeedProfile.from_arrays(x, v, reference.source).simplified()
+    xs, vs = list(p.x), list(p.v)
+    lo, hi = float(case.mast_x[0]) - 1.0, float(case.mast_x[-1]) + 1.0
+    if lo < xs[0]:
+        xs, vs = [lo, *xs], [vs[0], *vs]
+    if hi > xs[-1]:
+        xs, vs = [*xs, hi], [*vs, vs[-1]]
+    return [xs, vs]
+
+
 def sample_grid(setup: ForwardSetup) -> np.ndarray:
     """x of the simulation's samples from the contact start to the sector end + 5 m (m)."""
     return time_grid(setup.case).x
@@ -446,13 +472,15 @@ def make_forward(
     speeds_kmh: list | None = None,
     base_theta: list | None = None,
     global_names: list | None = None,
+    speed_profile: list | None = None,
 ) -> CatenaryForward:
     """Forward factory of every rank: the FE forward of ``spec`` (a :class:`ForwardSpec` dict)
     over the parameters ``names`` (and the survey values at ``survey_points``, ``(x, wire,
     quantity)``; runs at each of ``speeds_kmh``, default the case speed; ``base_theta``: the
     full-layout values of the parameters that are not variables, m, default 0; ``global_names``:
-    the global parameters whose relative deviations follow the geometry in a request); case,
-    model and basis built once per process."""
+    the global parameters whose relative deviations follow the geometry in a request;
+    ``speed_profile``: ``[x (m), v (m/s)]`` knots the case-speed runs follow); case, model and
+    basis built once per process."""
     from mpi4py import MPI
 
     fspec = ForwardSpec.from_dict(spec)
@@ -464,4 +492,5 @@ def make_forward(
         survey_points=survey_points or (), speeds_kmh=speeds_kmh,
         base_theta=None if base_theta is None else np.asarray(base_theta, dtype=float),
         global_names=global_names or (),
+        speed_profile=None if speed_profile is None else SpeedProfile.from_arrays(*speed_profile),
     )  # fmt: skip

@@ -50,7 +50,14 @@ from problem.calibration import (
     parse_calibrate,
     record_global_value,
 )
-from problem.forward import SPEED_TOLERANCE_KMH, force_key, height_key, sample_grid, speed_grid
+from problem.forward import (
+    SPEED_TOLERANCE_KMH,
+    force_key,
+    height_key,
+    record_profile,
+    sample_grid,
+    speed_grid,
+)
 from problem.identification import identification_layout
 from problem.record_header import RecordHeader, read_record_header
 from problem.setup import shared_setup
@@ -189,6 +196,7 @@ def build_gn(
     speeds: list[float] = []  # km/h the forward simulates (one per distinct record speed)
     spans = spec.spans if spec.spans is not None else case.identified_spans
     seen = []
+    profile = None  # the force record's speed profile (problem.forward.record_profile)
     for rec in spec.records:
         raw = read_record(rec.path, rec.speed_kmh)
         header = read_record_header(rec.path)
@@ -208,6 +216,13 @@ def build_gn(
             rec.path, rec_grid, sector, v, speed_kmh=rec.speed_kmh,
             x_at_t0=time_grid(case).x_start, record=raw, cutoff_hz=sim.filter_cutoff_hz,
         )  # fmt: skip
+        if ref.profile is not None:
+            if key != "force" or profile is not None:
+                raise UserError(
+                    f"{rec.path}: speed: a record at varying speed must be the one force record "
+                    f"at the case speed {case_kmh:g} km/h (nominal)"
+                )
+            profile = record_profile(ref, case)
         noise_filter, simulated = record_operator(filt, ref)
         ch, ch_std = header.contact_height_on(rec_grid)
         obs = RecordObservation(
@@ -256,6 +271,7 @@ def build_gn(
             "names": list(layout.names),
             "survey_points": points,
             "speeds_kmh": speeds if speeds and speeds != [case_kmh] else None,
+            **({"speed_profile": profile} if profile is not None else {}),
             **({"global_names": [g.name for g in (*calibrated, *biased)]}
                if calibrated or biased else {}),
         },

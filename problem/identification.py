@@ -20,7 +20,7 @@ from inverse.bo.schedules import ALGORITHMS
 from inverse.layout import ParameterLayout
 from inverse.mpi_evaluator import ForwardFactory
 from inverse.reference import Reference, load_reference
-from problem.forward import sample_grid
+from problem.forward import record_profile, sample_grid
 from problem.parameters import layout_for
 from problem.record_header import read_record_header
 from problem.setup import shared_setup
@@ -104,10 +104,12 @@ def build_problem(spec: IdentificationSpec | dict) -> Problem:
         rec.path, grid, sector, sim.speed_kmh, speed_kmh=rec.speed_kmh,
         x_at_t0=time_grid(c).x_start, cutoff_hz=sim.filter_cutoff_hz,
     )  # fmt: skip
+    profile = record_profile(ref, c)
     factory = ForwardFactory(
         "problem.forward:make_forward",
-        {"spec": spec.forward.to_dict(), "names": list(layout.names)},
-    )
+        {"spec": spec.forward.to_dict(), "names": list(layout.names),
+         **({"speed_profile": profile} if profile is not None else {})},
+    )  # fmt: skip
     problem = Problem(
         spec=spec,
         case=c,

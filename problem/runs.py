@@ -18,6 +18,7 @@ from fem.case import case_values
 from fem.dynamics import simulate
 from fem.run_settings import RunSettings
 from fem.signal import lowpass
+from fem.speed_profile import SpeedProfile
 from problem.parameters import DROPPER_DRAWS, as_built_reference
 from problem.record_header import geometry_fingerprint
 from problem.setup import ForwardSetup
@@ -64,14 +65,20 @@ def _label(ds: xr.Dataset, setup: ForwardSetup, **attrs) -> xr.Dataset:
 
 
 def simulate_geometry(
-    setup: ForwardSetup, theta_full: np.ndarray, comm, *, speed_kmh: float | None = None
+    setup: ForwardSetup,
+    theta_full: np.ndarray,
+    comm,
+    *,
+    speed_kmh: float | None = None,
+    speed_profile: SpeedProfile | None = None,
 ) -> xr.Dataset | None:
     """Static solve (collective on ``comm``) and dynamics (rank 0) of a full-layout geometry
-    vector (m). Returns the run dataset on rank 0, None on the other ranks."""
+    vector (m), at ``speed_kmh`` or along ``speed_profile`` (``speed_kmh`` then nominal).
+    Returns the run dataset on rank 0, None on the other ranks."""
     static = setup.static_state(theta_full, comm)
     if comm.Get_rank() != 0:
         return None
-    settings = RunSettings(speed_kmh=speed_kmh, n_modes=setup.n_modes)
+    settings = RunSettings(speed_kmh=speed_kmh, speed_profile=speed_profile, n_modes=setup.n_modes)
     ds = simulate(setup.model, static, setup.basis, settings, basis_static=setup.nominal)
     if speed_kmh is not None:
         ds.attrs["speed_kmh"] = float(speed_kmh)
@@ -97,6 +104,7 @@ def synthesise(
     bracket_masts: str = "all",
     dropper_draw: str = "independent",
     speed_kmh: float | None = None,
+    speed_profile: SpeedProfile | None = None,
 ) -> xr.Dataset | None:
     """The as-built reference run: Table 3 brackets + seeded dropper deviations (+ noise).
 
@@ -111,6 +119,8 @@ def synthesise(
         wires alike); see :func:`problem.parameters.as_built_reference`.
     speed_kmh : km/h of the run (default: the case's). The record carries
         ``geometry_fingerprint`` (:func:`geometry_fingerprint` of its truth).
+    speed_profile : v(x) that drives the run (``speed_kmh`` is then its nominal speed); the
+        record carries it as its ``time`` and ``x`` and a ``speed`` variable (m/s per sample).
     """
     if not isinstance(seed, int | np.integer) or seed < 0:
         raise UserError(f"--seed: must be an integer >= 0, got {seed!r}")
@@ -130,7 +140,7 @@ def synthesise(
         keep, at = (spans, p.span) if p.kind == "L_d" else (masts, p.mast)
         if keep is not None and not keep[0] <= at <= keep[1]:
             theta[i] = 0.0
-    ds = simulate_geometry(setup, theta, comm, speed_kmh=speed_kmh)
+    ds = simulate_geometry(setup, theta, comm, speed_kmh=speed_kmh, speed_profile=speed_profile)
     if ds is None:
         return None
     if noise_std > 0:

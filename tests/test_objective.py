@@ -177,7 +177,9 @@ def test_a_raw_record_is_filtered_at_its_own_rate_then_put_on_the_grid():
     assert np.max(np.abs(ref.force - expect)) < 0.02  # 200 Hz gone (30 N -> < 0.02 N)
 
 
-def test_a_record_at_varying_speed_is_refused(tmp_path):
+def test_a_record_at_varying_speed_sampled_uniformly_in_x_is_refused(tmp_path):
+    """A record at varying speed is filtered on time (tests/test_speed_records.py): samples
+    uniform in x are then not uniform in time, an error naming the sample."""
     grid = np.arange(20.0, 180.0, 0.5)
     sec = (20.0, 180.0)
     x = np.linspace(0, 200, 2001)
@@ -190,7 +192,7 @@ def test_a_record_at_varying_speed_is_refused(tmp_path):
         },
         coords={"x": x},
     ).to_netcdf(p)
-    with pytest.raises(UserError, match=r"v\.nc: speed: the speed varies from 185\.00 to 199\.00"):
+    with pytest.raises(UserError, match=r"v\.nc: time: samples must be uniform to be filtered"):
         load_reference(p, grid, sec, 192.0)
     # time beside x: the speed they imply, 192 km/h -> 180 km/h along the record
     v = np.linspace(192.0, 180.0, x.size) / 3.6
@@ -198,5 +200,5 @@ def test_a_record_at_varying_speed_is_refused(tmp_path):
     q = tmp_path / "tx.csv"
     rows = "\n".join(f"{a!r},{b!r},140" for a, b in zip(t, x, strict=True))
     q.write_text(f"# speed_kmh = 192\ntime,x,contact_force\n{rows}\n")
-    with pytest.raises(UserError, match=r"tx\.csv: speed: varies by 4\.3 % .* one speed"):
+    with pytest.raises(UserError, match=r"tx\.csv: time: samples must be uniform to be filtered"):
         load_reference(q, grid, sec, 192.0)

@@ -57,6 +57,15 @@ def add_parser(sub) -> None:
         help="km/h of the run (case default)",
     )
     s.add_argument(
+        "--speed-profile",
+        default=None,
+        metavar="FILE",
+        help="CSV of the speed profile that drives the run: a header line 'x,speed_kmh', then "
+        "rows of x (m along the track) and speed (km/h), x increasing, speeds > 0, covering "
+        "the run (contact-start mast to 5 m past the sector); linear in x between rows. "
+        "--speed is then the nominal speed the record states",
+    )
+    s.add_argument(
         "--contact-height-std", type=ranged("> 0", "m"), default=1e-3, help="m, its noise std"
     )
     add_modes(s)
@@ -85,12 +94,21 @@ def check_options(args, case) -> None:
 
 
 def run(args) -> int:
-    check_options(args, check_case(args))
+    case = check_case(args)
+    check_options(args, case)
+    profile = None
+    if args.speed_profile is not None:
+        from fem.speed_profile import read_speed_profile
+        from fem.time_grid import time_grid
+
+        grid = time_grid(case)
+        profile = read_speed_profile(args.speed_profile, (grid.x_start, grid.x_end))
     comm = world()
     setup = build_setup(forward_spec(args), comm)
     ds = synthesise(
         setup, comm, seed=args.seed, noise_std=args.noise_std, dropper_spans=args.dropper_spans,
         bracket_masts=args.bracket_masts, dropper_draw=args.dropper_draw, speed_kmh=args.speed,
+        speed_profile=profile,
     )  # fmt: skip
     if ds is None:
         return 0

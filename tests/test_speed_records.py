@@ -138,3 +138,45 @@ def test_synth_refuses_a_bad_profile_in_one_line(tmp_path, capsys, rows, words):
     assert len(err) == 1 and str(prof) in err[0]
     for w in words:
         assert w in err[0], err[0]
+
+
+@pytest.mark.slow
+def test_a_record_at_varying_speed_identifies(tmp_path, basis_cache):
+    """A +-8 % ramp record through the GN path: the forward at the record's truth follows its
+    profile (its force is the record's; at constant speed it is not), and a short GN run on
+    force and survey ends without error."""
+    from inverse.evaluator import EvalRequest
+    from problem.gn import build_gn
+    from problem.spec import ForwardSpec, IdentificationSpec, Observation
+
+    prof = tmp_path / "ramp.csv"
+    prof.write_text("x,speed_kmh\n0,176.64\n40,176.64\n215,207.36\n250,207.36\n")
+    common = ["--n-modes", "60", "--cache-dir", str(basis_cache)]
+    ref = tmp_path / "ramp.nc"
+    argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3", "--speed-profile"]
+    argv += [str(prof), "--survey", "masts+midspan", "--out", str(ref), *common]
+    assert main(argv) == 0
+    fspec = ForwardSpec("ca220-small", n_modes=60, cache_dir=str(basis_cache))
+    spec = IdentificationSpec(fspec, (Observation("force", str(ref)),), "GN", spans=(3, 3))
+    gn = build_gn(spec)
+    forward = gn.forward_factory.build()
+    grid = time_grid(load_case("ca220-small"))
+    record = load_reference(ref, grid.x, SECTOR, 192.0, x_at_t0=grid.x_start)
+    inside = (grid.x >= SECTOR[0]) & (grid.x <= SECTOR[1])
+    err = forward(EvalRequest(gn.truth)).force[inside] - record.force[inside]
+    assert np.sqrt(np.mean(err**2)) < 0.05  # N: the spline onto the grid
+    forward.speed_profile = None  # the same forward at the constant nominal speed
+    err = forward(EvalRequest(gn.truth)).force[inside] - record.force[inside]
+    assert np.sqrt(np.mean(err**2)) > 5.0  # N
+    cfg = tmp_path / "gn.toml"
+    keys = ["max_iterations = 1", "cutoffs = []", "multistart_starts = 0"]
+    keys += ["curvature_directions = 0", "polish_directions = 0", "max_swap_rounds = 0"]
+    cfg.write_text("[gn]\n" + "\n".join(keys) + "\n")
+    out = tmp_path / "gn.nc"
+    argv = ["identify", "ca220-small", "--reference", str(ref), "--survey"]
+    argv += [str(tmp_path / "ramp.survey.csv"), "--algorithm", "GN", "--spans", "3:3"]
+    argv += ["--config", str(cfg), "--out", str(out), *common]
+    assert main(argv) == 0
+    with xr.open_dataset(out) as ds:
+        assert np.all(np.isfinite(ds.estimate.values)) and ds.estimate.size == 16
+        assert np.all(np.isfinite(ds.nuisance_estimate.values))

@@ -383,7 +383,8 @@ def read_record(path: str | os.PathLike, speed_kmh: float | None = None) -> RawR
 
     A record with both a position and a time column has its speed per sample from them
     (``dx/dt``, central differences; time must increase strictly), unless a speed column
-    gives it."""
+    gives it; speeds per sample that do not vary give the record's speed when it states
+    none."""
     path = Path(path)
     if not path.exists():
         raise UserError(f"{path}: reference file not found")
@@ -400,6 +401,8 @@ def read_record(path: str | os.PathLike, speed_kmh: float | None = None) -> RawR
             i = int(np.flatnonzero(~(d > 0))[0]) + 1
             raise UserError(f"{rec.source}: sample {i}: time does not increase")
         rec = dataclasses.replace(rec, speed_samples=np.gradient(rec.values, rec.time))
+    if rec.speed is None and rec.speed_samples is not None and not _varies(rec.speed_samples):
+        rec = dataclasses.replace(rec, speed=float(np.mean(rec.speed_samples)))
     return rec
 
 
@@ -440,9 +443,6 @@ def load_reference(
                 f"{src}: speed: file says {rec.speed * 3.6:.2f} km/h, command line {speed_kmh} km/h"
             )
     varying = _varies(rec.speed_samples)
-    if rec.speed is None and not varying:
-        if rec.coord == "time" and rec.speed_samples is not None:
-            rec = dataclasses.replace(rec, speed=float(np.mean(rec.speed_samples)))
     if rec.speed is None:
         if rec.coord == "time" and not varying:
             raise UserError(

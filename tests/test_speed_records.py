@@ -180,3 +180,13 @@ def test_a_record_at_varying_speed_identifies(tmp_path, basis_cache):
     with xr.open_dataset(out) as ds:
         assert np.all(np.isfinite(ds.estimate.values)) and ds.estimate.size == 16
         assert np.all(np.isfinite(ds.nuisance_estimate.values))
+
+
+def test_constant_speed_column_is_the_record_speed(tmp_path, grid):
+    x = grid.x_start + (150.0 / 3.6) * grid.time
+    p = tmp_path / "slow.csv"
+    rows = "".join(f"{a!r},140,150\n" for a in x)
+    p.write_text("x,contact_force,speed_kmh\n" + rows)
+    assert read_record(p).speed == pytest.approx(150.0 / 3.6)
+    with pytest.raises(UserError, match=r"150\.00 km/h differs from the case speed 192\.00"):
+        load_reference(p, grid.x, SECTOR, 192.0)

@@ -512,8 +512,8 @@ def _load_profiled(
 ) -> Reference:
     """:func:`load_reference` of a record whose speed varies: its times (given, or
     ``t = int dx / v`` on a record by position, trapezoidal) must be uniform; the force is
-    filtered on time and put on ``grid_x`` by position (cubic spline); the profile's knots are
-    the samples' (x, v)."""
+    filtered on time and put on ``grid_x`` by position (cubic spline, out to 1.5 samples past
+    the record's ends, NaN beyond); the profile's knots are the samples' (x, v)."""
     v = rec.speed_samples
     if rec.coord == "time":
         t = rec.values
@@ -545,7 +545,10 @@ def _load_profiled(
     from scipy.interpolate import CubicSpline
 
     grid_x = np.asarray(grid_x, dtype=float)
-    inside = (grid_x >= x[0]) & (grid_x <= x[-1])
+    # the model grid's last sample may lie a fraction of a sample past a record that ends
+    # where the run ends (the grid is at the nominal speed): the spline's end polynomial
+    reach = 1.5 * float(np.max(np.diff(x)))
+    inside = (grid_x >= x[0] - reach) & (grid_x <= x[-1] + reach)
     on_grid = np.full(grid_x.shape, np.nan)
     on_grid[inside] = CubicSpline(x, force)(grid_x[inside])
     return Reference(

@@ -190,3 +190,19 @@ def test_constant_speed_column_is_the_record_speed(tmp_path, grid):
     assert read_record(p).speed == pytest.approx(150.0 / 3.6)
     with pytest.raises(UserError, match=r"150\.00 km/h differs from the case speed 192\.00"):
         load_reference(p, grid.x, SECTOR, 192.0)
+
+
+def test_profile_record_fills_the_model_grid_to_its_end(tmp_path, grid):
+    """A record that ends where its run ends, at another speed than the nominal one, leaves no
+    NaN on the model grid (a further low-pass of the continuation filters the whole grid)."""
+    t, x, v, force = _samples(grid)
+    keep = x < grid.x[-1] - 0.01  # m: the record ends within a sample before the grid
+    t, x, v, force = t[keep], x[keep], v[keep], force[keep]
+    p = tmp_path / "end.nc"
+    xr.Dataset(
+        {"contact_force": ("time", force, {"units": "N"}), "speed": ("time", v, {"units": "m/s"})},
+        coords={"time": ("time", t, {"units": "s"}), "x": ("time", x, {"units": "m"})},
+        attrs={"speed_kmh": 192.0},
+    ).to_netcdf(p)
+    ref = load_reference(p, grid.x, SECTOR, 192.0, x_at_t0=grid.x_start)
+    assert grid.x[-1] > x[-1] and np.all(np.isfinite(ref.force))

@@ -32,12 +32,12 @@ import numpy as np
 from numba import njit
 
 from fem import kernel_data as kd
+from fem.kernel_active import solve_active_reduced
 from fem.kernel_stages import (
     dropper_window,
     locate_contact,
     predict_pantograph,
     record_step,
-    solve_active_set,
     step_flexibility,
     update_pantograph,
 )
@@ -45,7 +45,70 @@ from fem.kernel_stages import (
 __all__ = ["batch_time_loop"]
 
 
-BLOCK = 512  # modes per block: a block's shared rows stay in L1/L2 while the K candidates use them
+BLOCK = 128  # modes per block: a block's shared rows (16 droppers: 16 KiB) stay in L1
+GROUP = 4  # rows projected together: one sweep of a candidate's block serves GROUP rows
+
+
+def padded(n: int) -> int:
+    """``n`` rows rounded up to a multiple of :data:`GROUP` (a row scratch's capacity)."""
+    return max(GROUP, -(-n // GROUP) * GROUP)
+
+
+@njit(cache=True, fastmath=True)
+def project_rows(rb, m, hb, nb, out, c):
+    """``out[k, c] += rb[k, :nb] . hb[:nb]`` for ``k < m``, :data:`GROUP` rows per sweep.
+
+    The rows ``m .. padded(m)`` of ``rb`` are zero (:func:`copy_rows`), so every row goes
+    through the same loop, in any place of its group: a row's sum depends only on the row and
+    ``hb``, not on which rows share its group (the loop's lanes are independent)."""
+    for k0 in range(0, m, GROUP):
+        r0 = rb[k0]
+        r1 = rb[k0 + 1]
+        r2 = rb[k0 + 2]
+        r3 = rb[k0 + 3]
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        for i in range(nb):
+            hi = hb[i]
+            s0 += r0[i] * hi
+            s1 += r1[i] * hi
+            s2 += r2[i] * hi
+            s3 += r3[i] * hi
+        out[k0, c] += s0
+        out[k0 + 1, c] += s1
+        out[k0 + 2, c] += s2
+        out[k0 + 3, c] += s3
+
+
+@njit(cache=True)
+def copy_rows(src, index, first, m, i0, nb, rb):
+    """``rb[k, :nb] = src[index[first + k], i0:i0 + nb]`` for ``k < m``, then zero rows to
+    the end of the last group."""
+    for k in range(m):
+        s = src[index[first + k], i0 : i0 + nb]
+        r = rb[k]
+        for i in range(nb):
+            r[i] = s[i]
+    for k in range(m, -(-m // GROUP) * GROUP):
+        r = rb[k]
+        for i in range(nb):
+            r[i] = 0.0
+
+
+@njit(cache=True, fastmath=True)
+def predict_block(cqb, cqdb, gb, qc, qdc, qddc, pa, pb, hb, nb):
+    """One candidate's predictor ``h = c_q q + c_qd qd + g qdd`` on a block (into ``hb``) and
+    its projections on the contact rows, returned (m)."""
+    s_a = 0.0
+    s_b = 0.0
+    for i in range(nb):
+        hi = cqb[i] * qc[i] + cqdb[i] * qdc[i] + gb[i] * qddc[i]
+        hb[i] = hi
+        s_a += pa[i] * hi
+        s_b += pb[i] * hi
+    return s_a, s_b
 
 
 @njit(cache=True, fastmath=True)
@@ -55,8 +118,9 @@ def predict_batch(modal, wires, droppers, point, bs, lo, m, psi, work, on, proj)
     and on the dropper rows ``lo .. lo + m``, ``proj[k, c] = d_{lo+k} . h_c`` (m).
 
     Blocks of :data:`BLOCK` modes: per block the shared rows are computed or copied once
-    (``work.rows``), then each candidate's contiguous state runs through the same loops, so a
-    candidate's sums are the same whatever K and its place (block sums added in order)."""
+    (``work.rows``, zero-padded to whole groups), then each candidate's contiguous state runs
+    through the same loops (:func:`predict_block`, :func:`project_rows`), so a candidate's sums
+    are the same whatever K and its place (block sums added in order)."""
     shapes = wires.shapes
     rows = point.rows
     wt = point.weights
@@ -67,10 +131,11 @@ def predict_batch(modal, wires, droppers, point, bs, lo, m, psi, work, on, proj)
     nk, n = bs.q.shape
     hb = work.h
     rb = work.rows
+    order = work.order
     for c in range(nk):
         on[0, c] = 0.0
         on[1, c] = 0.0
-    for k in range(m):
+    for k in range(-(-m // GROUP) * GROUP):
         for c in range(nk):
             proj[k, c] = 0.0
     for i0 in range(0, n, BLOCK):
@@ -83,31 +148,50 @@ def predict_batch(modal, wires, droppers, point, bs, lo, m, psi, work, on, proj)
         for i in range(nb):
             pa[i] = w0 * Q0[i] + w1 * Q1[i] + w2 * Q2[i] + w3 * Q3[i]
             pb[i] = w4 * Q4[i] + w5 * Q5[i] + w6 * Q6[i] + w7 * Q7[i]
-        for k in range(m):
-            src = droppers.rows[lo + k, i0:i1]
-            for i in range(nb):
-                rb[k, i] = src[i]
+        copy_rows(droppers.rows, order, lo, m, i0, nb, rb)
         gb = modal.g[i0:i1]
         cqb = modal.c_q[i0:i1]
         cqdb = modal.c_qd[i0:i1]
         for c in range(nk):
-            qc = bs.q[c, i0:i1]
-            qdc = bs.qd[c, i0:i1]
-            qddc = bs.qdd[c, i0:i1]
-            s_a = 0.0
-            s_b = 0.0
-            for i in range(nb):
-                hi = cqb[i] * qc[i] + cqdb[i] * qdc[i] + gb[i] * qddc[i]
-                hb[i] = hi
-                s_a += pa[i] * hi
-                s_b += pb[i] * hi
+            s_a, s_b = predict_block(
+                cqb, cqdb, gb, bs.q[c, i0:i1], bs.qd[c, i0:i1], bs.qdd[c, i0:i1], pa, pb, hb, nb
+            )
             on[0, c] += s_a
             on[1, c] += s_b
-            for k in range(m):
-                s = 0.0
-                for i in range(nb):
-                    s += rb[k, i] * hb[i]
-                proj[k, c] += s
+            project_rows(rb, m, hb, nb, proj, c)
+
+
+@njit(cache=True, fastmath=True)
+def update_block(cqb, cqdb, gb, qc, qdc, qddc, lb, nb, dt):
+    """Newmark update of one candidate's block with its load ``lb``: ``q' = h + g load``,
+    ``qdd' = a0 (q' - q) - a2 qd - qdd``, ``qd' = qd + dt/2 (qdd + qdd')``."""
+    a0 = 4.0 / (dt * dt)
+    a2 = 4.0 / dt
+    hdt = 0.5 * dt
+    for i in range(nb):
+        qi = qc[i]
+        qdi = qdc[i]
+        qddi = qddc[i]
+        hi = cqb[i] * qi + cqdb[i] * qdi + gb[i] * qddi
+        qn = hi + gb[i] * lb[i]
+        qddn = a0 * (qn - qi) - a2 * qdi - qddi
+        qdc[i] = qdi + hdt * (qddi + qddn)
+        qddc[i] = qddn
+        qc[i] = qn
+
+
+@njit(cache=True, fastmath=True)
+def load_block(pa, pb, fa, fb, rb, fu, c, n_loaded, lb, nb):
+    """One candidate's generalised load on a block, ``F_A psi_A + F_B psi_B + sum_j f_j d_j``
+    (N/sqrt(kg)) in dropper order, skipping zero forces."""
+    for i in range(nb):
+        lb[i] = fa * pa[i] + fb * pb[i]
+    for j in range(n_loaded):
+        f = fu[j, c]
+        if f != 0.0:
+            r = rb[j]
+            for i in range(nb):
+                lb[i] += f * r[i]
 
 
 @njit(cache=True, fastmath=True)
@@ -118,22 +202,18 @@ def update_batch(modal, droppers, wires, arms, bs, psi, lo, loaded, n_loaded, fu
 
     ``fc`` (K, 2) contact forces; ``fu[j, c]`` the force of dropper ``lo + loaded[j]`` (N,
     zero where the candidate does not monitor it). Per candidate the load is the single run's
-    ``F_A psi_A + F_B psi_B + sum_k f_k d_k`` in dropper order, skipping zero forces;
-    ``q' = h + g load``, ``qdd' = a0 (q' - q) - a2 qd - qdd``, ``qd' = qd + dt/2 (qdd + qdd')``.
-    Blocks of modes as :func:`predict_batch`.
+    ``F_A psi_A + F_B psi_B + sum_k f_k d_k`` in dropper order, skipping zero forces
+    (:func:`load_block`), then :func:`update_block`. Blocks of modes as :func:`predict_batch`.
     """
-    a0 = 4.0 / (dt * dt)
-    a2 = 4.0 / dt
-    hdt = 0.5 * dt
     nk, n = bs.q.shape
     lb = work.load
     rb = work.rows
     ab = work.arm_rows
     s0 = sa[0]
     n_arms = sa[1] - sa[0]
-    for j in range(n_arms):
+    for j in range(-(-n_arms // GROUP) * GROUP):
         for c in range(nk):
-            up[s0 + j, c] = 0.0
+            up[j, c] = 0.0
     for i0 in range(0, n, BLOCK):
         i1 = min(i0 + BLOCK, n)
         nb = i1 - i0
@@ -141,43 +221,18 @@ def update_batch(modal, droppers, wires, arms, bs, psi, lo, loaded, n_loaded, fu
         pb = psi[1, i0:i1]
         for j in range(n_loaded):
             src = droppers.rows[lo + loaded[j], i0:i1]
+            r = rb[j]
             for i in range(nb):
-                rb[j, i] = src[i]
-        for j in range(n_arms):
-            src = wires.shapes[arms.row[s0 + j], i0:i1]
-            for i in range(nb):
-                ab[j, i] = src[i]
+                r[i] = src[i]
+        copy_rows(wires.shapes, arms.row, s0, n_arms, i0, nb, ab)
         gb = modal.g[i0:i1]
         cqb = modal.c_q[i0:i1]
         cqdb = modal.c_qd[i0:i1]
         for c in range(nk):
-            fa = fc[c, 0]
-            fb = fc[c, 1]
-            for i in range(nb):
-                lb[i] = fa * pa[i] + fb * pb[i]
-            for j in range(n_loaded):
-                f = fu[j, c]
-                if f != 0.0:
-                    for i in range(nb):
-                        lb[i] += f * rb[j, i]
+            load_block(pa, pb, fc[c, 0], fc[c, 1], rb, fu, c, n_loaded, lb, nb)
             qc = bs.q[c, i0:i1]
-            qdc = bs.qd[c, i0:i1]
-            qddc = bs.qdd[c, i0:i1]
-            for i in range(nb):
-                qi = qc[i]
-                qdi = qdc[i]
-                qddi = qddc[i]
-                hi = cqb[i] * qi + cqdb[i] * qdi + gb[i] * qddi
-                qn = hi + gb[i] * lb[i]
-                qddn = a0 * (qn - qi) - a2 * qdi - qddi
-                qdc[i] = qdi + hdt * (qddi + qddn)
-                qddc[i] = qddn
-                qc[i] = qn
-            for j in range(n_arms):
-                s = 0.0
-                for i in range(nb):
-                    s += ab[j, i] * qc[i]
-                up[s0 + j, c] += s
+            update_block(cqb, cqdb, gb, qc, bs.qd[c, i0:i1], bs.qdd[c, i0:i1], lb, nb, dt)
+            project_rows(ab, n_arms, qc, nb, up, c)
 
 
 @njit(cache=True)
@@ -309,9 +364,9 @@ def batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work
                 droppers, per.elongation_static[c], per.force_off[c], per.slack_static[c]
             )
             sys_c = kd.ActiveSet(sys.matrix, sys.rhs, forces[c], actives[c])
-            it, failed = solve_active_set(
-                drop_c, panto_c, state_c, point_c, pred_c, _flex_of(flex, off), lo, m,
-                run.max_iter, sys_c,
+            it, failed = solve_active_reduced(
+                drop_c, panto_c, state_c, pred_c, _flex_of(flex, off), lo, m, run.max_iter,
+                sys_c, work.index,
             )  # fmt: skip
             out.n_fail[c] += failed
             its[c] = it
@@ -348,7 +403,7 @@ def batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work
             m = ms[c]
             off = lo - lo_u if m > 0 else 0
             for j in range(nsa):
-                out.uplift_sa[c, s, j] = up[j, c] if (j >= sa_lo and j < sa_hi) else np.nan
+                out.uplift_sa[c, s, j] = up[j - sa_lo, c] if (j >= sa_lo and j < sa_hi) else np.nan
             pred_c = _pred_of(pred, pan[c])
             state_c = _state_of(bs, c, empty)
             sys_c = kd.ActiveSet(sys.matrix, sys.rhs, forces[c], actives[c])

@@ -278,7 +278,10 @@ class BatchWork(NamedTuple):
     the block of the dropper and steady-arm rows; on (2, K) contact projections; proj (n_d, K)
     dropper projections; panto (K, 5, 3) per candidate pantograph free, gain, rhs, gaps and
     projections; forces, actives (K, n_d + 2); uplift (n_sa, K); loaded (n_d,) int64 and
-    fu (n_d, K): the loaded dropper rows and their forces."""
+    fu (n_d, K): the loaded dropper rows and their forces; order (n_d,) int64 the dropper
+    numbers 0 .. n_d - 1; index (2, n_d + 2) int64 the active-set solve's unknowns. Row
+    scratches (rows, arm_rows, proj, uplift) hold whole groups of rows
+    (``fem.kernel_batch.padded``)."""
 
     point: ContactPoint
     flex: StepFlexibility
@@ -298,3 +301,5 @@ class BatchWork(NamedTuple):
     uplift: np.ndarray
     loaded: np.ndarray
     fu: np.ndarray
+    order: np.ndarray
+    index: np.ndarray

@@ -516,23 +516,25 @@ def run_modal_batch(
     )
     cap = nd + 2
     single = _work_arrays(n, nd, nsa, sys.wire_start)
-    from fem.kernel_batch import BLOCK
+    from fem.kernel_batch import BLOCK, padded
 
     work = kd.BatchWork(
         *single,
         psi=np.empty((2, n)),
         h=np.zeros(BLOCK),
         load=np.zeros(BLOCK),
-        rows=np.zeros((max(nd, 1), BLOCK)),
-        arm_rows=np.zeros((max(nsa, 1), BLOCK)),
+        rows=np.zeros((padded(nd), BLOCK)),
+        arm_rows=np.zeros((padded(nsa), BLOCK)),
         on=np.zeros((2, k)),
-        proj=np.zeros((max(nd, 1), k)),
+        proj=np.zeros((padded(nd), k)),
         panto=np.zeros((k, 5, 3)),
         forces=np.zeros((k, cap)),
         actives=np.zeros((k, cap), dtype=np.uint8),
-        uplift=np.zeros((max(nsa, 1), k)),
+        uplift=np.zeros((padded(nsa), k)),
         loaded=np.zeros(max(nd, 1), dtype=np.int64),
         fu=np.zeros((max(nd, 1), k)),
+        order=np.arange(nd, dtype=np.int64),
+        index=np.zeros((2, cap), dtype=np.int64),
     )
     batch_time_loop(modal, wires, droppers, arms, panto, run, per, bs, out, work)
     LAST_BATCH_STATS[:] = out.stats

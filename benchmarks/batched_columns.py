@@ -7,9 +7,10 @@ messenger height, steady-arm height and stagger at its last mast), 0.2 mm each, 
 all restarted from the incumbent's state ``--margin`` m before the span and run to the end.
 In one run, alternating, best of ``--repeat``:
 
-- the 19 columns as 19 separate candidates (``CatenaryForward._single``: static solve + the
-  single-run kernel each) against one ``CatenaryForward.batch`` call (the same static solves,
-  one batched time loop); the static solves alone; ``fem.static.solve_static_batch``;
+- the 19 columns as 19 separate candidates (:func:`_separate`: each its full Newton from the
+  incumbent's state and the single-run kernel) against one ``CatenaryForward.batch`` call
+  (``fem.static.solve_static_batch`` for the static solves, one batched time loop); the
+  static solves alone, full Newton and ``solve_static_batch``;
 - the time loop alone, per candidate and step, for K = 1, 2, 4, ... candidates in one
   ``run_modal_batch`` call against the single-run kernel (``run_modal``), ``--steps`` steps;
 - bytes per candidate-step (counted: modal state q, qd, qdd read twice and written once per
@@ -19,8 +20,13 @@ In one run, alternating, best of ``--repeat``:
   read+write bandwidth measured (``benchmarks/bandwidth.py``'s ``measure``) at the working set
   of each K, so the bound ``bytes / bandwidth`` per candidate-step is of the same run.
 
+- ``--profile``: where the time of one column goes, separate (one ``_single``) and batched
+  (one ``batch`` of all columns, per column): cumulative seconds (cProfile) in the static
+  solve, the incumbent's tangent, the projection of the static state (``modal_system`` /
+  ``batch_member``, ``follow_static_change``), the time loop and the result's dataset.
+
 Usage: python -m benchmarks.batched_columns [--case ca220-small] [--n-modes N] [--span 3]
-       [--repeat 2] [--ks 1 2 4 8 16 19] [--steps 1500] [--cache-dir DIR]
+       [--repeat 2] [--ks 1 2 4 8 16 19] [--steps 1500] [--cache-dir DIR] [--profile]
 """
 
 from __future__ import annotations
@@ -38,6 +44,14 @@ def _window_names(layout, span: int) -> list[str]:
     droppers = [p.name for p in layout.parameters if p.kind == "L_d" and p.span == span]
     masts = [p.name for p in layout.parameters if p.kind != "L_d" and p.mast == span + 1]
     return droppers + masts
+
+
+def _separate(fwd, req):
+    """A column as a separate candidate: its full Newton from the incumbent's static state
+    (``CatenaryForward.static_state``) and the single-run kernel; the filtered force (N)."""
+    theta, inc = fwd.full_theta(req.theta), fwd.full_theta(req.incumbent)
+    static = fwd.static_state(theta, inc)
+    return fwd.force(fwd.run(theta, req.restart_x, inc, float64=True, static=static))
 
 
 def _shared_bytes(n: int, stats, row_bytes: int = 8) -> float:
@@ -83,6 +97,42 @@ def _tiled(members, states, t: int):
     return out_m, out_s
 
 
+# (label, module file suffix, function name) of the profile's rows
+_PROFILE_ROWS = (
+    ("static solve (full Newton)", "fem/static.py", "solve_static"),
+    ("  of which the tangent factorisation", "fem/static.py", "incumbent_tangent"),
+    ("static survey values", "problem/surveys.py", "survey_values"),
+    ("projection: modal_system", "fem/modal_system.py", "modal_system"),
+    ("projection: batch_member", "fem/modal_system.py", "batch_member"),
+    ("restart state: follow_static_change", "fem/restart.py", "follow_static_change"),
+    ("time loop: run_modal (single kernel)", "fem/newmark_kernel.py", "run_modal"),
+    ("time loop: run_modal_batch", "fem/newmark_kernel.py", "run_modal_batch"),
+    ("result dataset: _build_dataset", "fem/dynamics.py", "_build_dataset"),
+    ("result dataset: _finish (filter, statistics)", "fem/dynamics.py", "_finish"),
+    ("forward: force / contact_height on the grid", "problem/forward.py", "force"),
+)
+
+
+def _profile(label: str, fn, per: int) -> None:
+    """Run ``fn`` once under cProfile and print the cumulative time of :data:`_PROFILE_ROWS`
+    divided by ``per`` (s per column)."""
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    t = time.perf_counter()
+    prof.enable()
+    fn()
+    prof.disable()
+    wall = time.perf_counter() - t
+    st = pstats.Stats(prof).stats
+    print(f"\n{label}: {wall:.2f} s wall, per column {wall / per:.3f} s (cumulative, cProfile):")
+    for name, suffix, func in _PROFILE_ROWS:
+        cum = sum(v[3] for (f, _l, fn_), v in st.items() if fn_ == func and f.endswith(suffix))
+        if cum > 0:
+            print(f"  {name:46s} {cum / per:8.3f} s")
+
+
 def _print_end_to_end(reqs, sep, bat, stat, stat_b, statics, sb, worst, repeat) -> None:
     import numpy as np
 
@@ -90,7 +140,7 @@ def _print_end_to_end(reqs, sep, bat, stat, stat_b, statics, sb, worst, repeat) 
     k = len(reqs)
     args = argparse.Namespace(repeat=repeat)
     print(f"\n{k} columns, end to end (static solves included), best of {args.repeat}:")
-    print(f"  separate (CatenaryForward._single x {k}): {min(sep):.2f} s  (all: "
+    print(f"  separate (full Newton + single kernel x {k}): {min(sep):.2f} s  (all: "
           f"{', '.join(f'{v:.2f}' for v in sep)})")  # fmt: skip
     ratio = min(bat) / min(sep)
     print(f"  batched  (CatenaryForward.batch):        {min(bat):.2f} s  (all: "
@@ -112,6 +162,7 @@ def main() -> None:
     ap.add_argument("--cache-dir", default=None)
     ap.add_argument("--tile", type=int, default=1)
     ap.add_argument("--loop-only", action="store_true")
+    ap.add_argument("--profile", action="store_true")
     args = ap.parse_args()
 
     import numpy as np
@@ -152,19 +203,23 @@ def main() -> None:
 
     # warm-up: compiles, the incumbent's static state and its run with the saved state
     fwd.batch(reqs[:2])
-    fwd._single(reqs[0])
+    _separate(fwd, reqs[0])
 
+    if args.profile:
+        _profile("one column as a separate candidate", lambda: _separate(fwd, reqs[-1]), 1)
+        _profile(f"{len(reqs)} columns batched (CatenaryForward.batch)",
+                 lambda: fwd.batch(reqs), len(reqs))  # fmt: skip
     sep, bat, stat, stat_b = [], [], [], []
     worst = 0.0
     inc_f = fwd.full_theta(inc)
     for _ in range(0 if args.loop_only else args.repeat):
         t = time.perf_counter()
-        singles = [fwd._single(r) for r in reqs]
+        singles = [_separate(fwd, r) for r in reqs]
         sep.append(time.perf_counter() - t)
         t = time.perf_counter()
         batch = fwd.batch(reqs)
         bat.append(time.perf_counter() - t)
-        worst = max(worst, max(float(np.max(np.abs(a.force - b.force)))
+        worst = max(worst, max(float(np.max(np.abs(a - b.force)))
                                for a, b in zip(singles, batch, strict=True)))  # fmt: skip
         t = time.perf_counter()
         statics = [fwd.static_state(fwd.full_theta(r.theta), inc_f) for r in reqs]

@@ -439,21 +439,21 @@ def solve_static_batch(
     """Static equilibria of K candidates next to one incumbent ``initial``, solved together.
 
     One factorisation, the incumbent's tangent (:func:`incumbent_tangent`, shared with
-    :func:`solve_static`), and one solve with K right-hand sides per iteration: the first
-    step from ``initial.u`` is each candidate's linearised increment ``-K_t^-1 R_c(u_inc)``,
-    the next ones its Newton corrections with the same factor (modified Newton, steps limited
-    to ``max_step`` m, converged when every residual force is below ``atol`` N, as
-    :func:`fem.newton.newton_solve` with ``first``). A candidate whose residual stops
-    contracting (by less than ``max_ratio`` in a step) leaves the batch and is solved by its own
-    full Newton from ``initial.u`` (``solve_static(..., u0=initial.u)``, the forward's solve of
-    a candidate). Measured on ``ca220-small`` (as-built incumbent, 0.2 mm columns): the
-    incumbent's tangent does not contract well enough for either kind of column: the
-    messenger / steady-arm columns go 200 N -> 0.5 N -> 1.7e-4 N and stall there (their own
-    full Newton: 200 -> 0.5 -> 1.4e-8 N, 2 iterations); the dropper columns' first step
-    overshoots from any tangent (186 N -> 5e4 N). So on this model every column leaves the
-    batch after one or two steps and the batch costs more than the separate solves; it is
-    kept as the tested route for models whose tangent is closer to the incumbent's. Each
-    result is its own full solve's equilibrium within 1e-9 m (``tests/test_batched_static.py``).
+    :func:`solve_static`), and one solve with K right-hand sides per iteration (modified
+    Newton, steps limited to ``max_step`` m, converged when every residual force is below
+    ``atol`` N). The first step from ``initial.u`` is each candidate's linearised increment
+    ``-K_t^-1 R_c(u_inc)`` with ``R_c`` evaluated on the incumbent's dropper branches
+    (:func:`branch_model`): a dropper lengthened by more than its static elongation (0.2 mm
+    against 6 um on ``ca220-small``) is in compression at the incumbent's displacement,
+    before the wire follows, and the residual on that branch (its 0.3 % stiffness) sends the
+    first step to the wrong side of the kink, from where the incumbent's taut tangent
+    contracts by only 0.997 per step. The next steps are Newton corrections with the true
+    residual. A candidate leaves the batch for its own full Newton from ``initial.u``
+    (``solve_static(..., u0=initial.u)``) when its residual is not below ``max_ratio`` times
+    the residual two steps before (the max norm may stay level for one step: 1.74e-4 ->
+    1.61e-4 -> 1.1e-7 N on a messenger-height column) or after ``max_it`` steps. Each result
+    is its own full solve's equilibrium within 1e-9 m (``tests/test_batched_static.py``); a
+    column's iterates do not depend on the other columns.
     """
     k = len(deviations)
     if k == 0:
@@ -463,7 +463,8 @@ def solve_static_batch(
     L0 = [design.dropper_length + d.dropper for d in devs]
     delta = [spring_offsets(model, design.hinge_offset, d) for d in devs]
     u = np.repeat(np.asarray(initial.u, dtype=float)[:, None], k, axis=1)
-    r = np.stack([residual(model, u[:, c], L0[c], delta[c])[0] for c in range(k)], axis=1)
+    lin = branch_model(model, initial)
+    r = np.stack([residual(lin, u[:, c], L0[c], delta[c])[0] for c in range(k)], axis=1)
     history = [[float(np.max(np.abs(r[:, c])))] for c in range(k)]
     live = [c for c in range(k) if history[c][-1] >= atol]
     done = {c: 0 for c in range(k) if c not in live}
@@ -478,10 +479,11 @@ def solve_static_batch(
             step = min(1.0, max_step / max(float(np.max(np.abs(d))), 1e-300))
             u[:, c] += step * d
             r[:, c] = residual(model, u[:, c], L0[c], delta[c])[0]
-            history[c].append(float(np.max(np.abs(r[:, c]))))
-            if history[c][-1] < atol:
+            h = history[c]
+            h.append(float(np.max(np.abs(r[:, c]))))
+            if h[-1] < atol:
                 done[c] = it + 1
-            elif not history[c][-1] <= max_ratio * history[c][-2]:
+            elif not h[-1] <= max_ratio * h[max(len(h) - 3, 0)]:
                 failed.append(c)
             else:
                 still.append(c)
@@ -503,6 +505,14 @@ def solve_static_batch(
             provenance=static_provenance(design, devs[c]),
         )
     return out
+
+
+def branch_model(model: Model, initial: StaticState) -> Model:
+    """``model`` with every dropper taut in ``initial`` kept on its tensile branch (ratio 1:
+    the incumbent's branch of the bar law); droppers compressed in ``initial`` keep theirs."""
+    e = bar_state(model, initial.u, initial.dropper_length).dropper["elongation"]
+    ratio = np.where(e >= 0.0, 1.0, model.dropper_compression_ratio)
+    return replace(model, dropper_compression_ratio=ratio)
 
 
 def _solve_columns(J: FactorisedJacobian, B: np.ndarray) -> np.ndarray:

@@ -139,6 +139,11 @@ class CatenaryForward:
         a few millimetres from its incumbent needs about 4 Newton iterations instead of 10."""
         if incumbent_full is None or np.array_equal(incumbent_full, theta_full):
             return self.setup.static_state(theta_full, self.comm)
+        start = self._incumbent_state(incumbent_full)
+        return self.setup.static_state(theta_full, self.comm, start=start)
+
+    def _incumbent_state(self, incumbent_full: np.ndarray) -> StaticState:
+        """The incumbent's static state, solved from the design and kept per incumbent."""
         key = hashlib.sha256(np.ascontiguousarray(incumbent_full, dtype=float).tobytes()).digest()
         start = self._incumbent_static.get(key)
         if start is None:
@@ -147,7 +152,22 @@ class CatenaryForward:
             while len(self._incumbent_static) > self._cache_size:
                 self._incumbent_static.popitem(last=False)
         self._incumbent_static.move_to_end(key)
-        return self.setup.static_state(theta_full, self.comm, start=start)
+        return start
+
+    def column_statics(
+        self, thetas_full: list[np.ndarray], incumbent_full: np.ndarray
+    ) -> list[StaticState]:
+        """Static states of Jacobian columns of one incumbent, solved together with the
+        incumbent's factorised tangent (``fem.static.solve_static_batch``: the linearised
+        increment, then modified-Newton corrections; a column that stops contracting takes the
+        full Newton of :meth:`static_state`). Each is its full solve's equilibrium within
+        1e-9 m, and a column's state does not depend on the other columns."""
+        from fem.static import solve_static_batch
+
+        start = self._incumbent_state(incumbent_full)
+        s = self.setup
+        devs = [s.deviations(t) for t in thetas_full]
+        return solve_static_batch(s.model, s.design, devs, self.comm, initial=start)
 
     def run(
         self,
@@ -272,7 +292,7 @@ class CatenaryForward:
         s = self.setup
         inc = self.full_theta(reqs[0].incumbent)
         g = self.globals_of(reqs[0].incumbent)
-        statics = [self.static_state(self.full_theta(r.theta), inc) for r in reqs]
+        statics = self.column_statics([self.full_theta(r.theta) for r in reqs], inc)
         obs: list[dict] = [{} for _ in reqs]
         if self.survey_points:
             from problem.surveys import survey_values
@@ -361,7 +381,10 @@ class CatenaryForward:
         theta = self.full_theta(req.theta)
         inc = None if req.incumbent is None else self.full_theta(req.incumbent)
         g, inc_g = self.globals_of(req.theta), self.globals_of(req.incumbent)
-        static = self.static_state(theta, inc)
+        if self.batchable(req):  # a Jacobian column: the columns' static solve
+            static = self.column_statics([theta], inc)[0]
+        else:
+            static = self.static_state(theta, inc)
         obs = {}
         if self.survey_points:
             from problem.surveys import survey_values

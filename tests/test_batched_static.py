@@ -59,3 +59,15 @@ def test_a_column_does_not_depend_on_the_batch(columns):
     a = solve_static_batch(model, design, devs[:3], MPI.COMM_SELF, initial=incumbent)
     b = solve_static_batch(model, design, [devs[2]], MPI.COMM_SELF, initial=incumbent)
     assert np.max(np.abs(a[2].u - b[0].u)) < 1e-12  # m
+
+
+def test_columns_converge_with_the_incumbents_tangent(columns):
+    """The 0.2 mm columns (droppers: their first step on the incumbent's taut branch; mast
+    parameters: a level max norm for one step is not a stall) converge in the batch, with no
+    factorisation of their own; the far candidate may leave it."""
+    model, design, incumbent, devs = columns
+    batch = solve_static_batch(model, design, devs, MPI.COMM_SELF, initial=incumbent)
+    for st in batch[:-1]:
+        assert st.report.factorisations == 0
+        assert st.report.iterations <= 5
+        assert st.report.residual_norm < 1e-6  # N

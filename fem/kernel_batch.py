@@ -13,14 +13,18 @@ from memory once per step for all K.
 
 Per candidate the scalar stages are those of the single run (``fem.kernel_stages``:
 ``locate_contact`` for its static height, ``dropper_window``, ``predict_pantograph``,
-``solve_active_set``, ``update_pantograph``, ``record_step``), called on views of that
-candidate's arrays; its own contact set, slack state, window and counts. The step
-flexibility is the single run's ``step_flexibility`` over the union of the candidates'
-windows (its entries depend only on the dropper and the element, not on the window).
+``update_pantograph``, ``record_step``), called on views of that candidate's arrays; its own
+contact set, slack state, window and counts. The active set is solved on the unknown forces
+only (``fem.kernel_active.solve_active_reduced``: the same laws and iteration, the known
+forces of open contacts and taut droppers on the right-hand side). The step flexibility is the
+single run's ``step_flexibility`` over the union of the candidates' windows (its entries
+depend only on the dropper and the element, not on the window). The dropper and steady-arm
+projections take :data:`GROUP` rows per sweep of a candidate's block (:func:`project_rows`).
 
 Arithmetic order: every candidate's block goes through the same compiled loops with the same
-trip counts (the block bounds are fixed multiples of :data:`BLOCK`), and its block sums are
-added in block order, so a candidate's bits do not depend on K or on its place in the batch.
+trip counts (the block bounds are fixed multiples of :data:`BLOCK`; the row groups are padded
+with zero rows, so a row's sum does not depend on its place in a group), and its block sums
+are added in block order, so a candidate's bits do not depend on K or on its place.
 The loops are vectorised (``fastmath``) like the single run's, whose reductions over all the
 modes at once associate differently: a candidate differs from its single run by rounding
 (``tests/test_batched_kernel.py`` asserts 1e-9 N on the filtered force).

@@ -49,7 +49,7 @@ from fem.kernel_stages import (
 __all__ = ["batch_time_loop"]
 
 
-BLOCK = 128  # modes per block: a block's shared rows (16 droppers: 16 KiB) stay in L1
+BLOCK = 512  # modes per block (128 measured slower: the per-block views cost more than L1 saves)
 GROUP = 4  # rows projected together: one sweep of a candidate's block serves GROUP rows
 
 

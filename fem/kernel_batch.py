@@ -202,7 +202,8 @@ def load_block(pa, pb, fa, fb, rb, fu, c, n_loaded, lb, nb):
 def update_batch(modal, droppers, wires, arms, bs, psi, lo, loaded, n_loaded, fu, fc, dt, sa,
                  work, up):  # fmt: skip
     """Newmark update of all modes of every candidate with its solved forces, then the
-    steady-arm uplift ``Phi[row_sa] . q'`` (m) for the arms ``sa[0] .. sa[1]``.
+    steady-arm uplift ``up[j, c] = Phi[row_sa] . q'`` (m) of arm ``sa[0] + j`` for
+    ``j < sa[1] - sa[0]``.
 
     ``fc`` (K, 2) contact forces; ``fu[j, c]`` the force of dropper ``lo + loaded[j]`` (N,
     zero where the candidate does not monitor it). Per candidate the load is the single run's

@@ -1,8 +1,9 @@
 """End to end on the finite-element model: synthesise an as-built reference of ca220-small and
 identify its dropper lengths with A4 (reduced budget so the test fits CI).
 
-Measured with a larger budget (20 calls per pair, 8 passes, 1282 simulations): ErrorFc
-47.3 N -> 2.6 N (18x); docs/bayesian-optimisation.md has the curve and the recovered lengths.
+Measured with a larger budget and modes below 60 Hz (20 calls per pair, 8 passes, 1282
+simulations): ErrorFc 47.3 N -> 2.6 N (18x); docs/bayesian-optimisation.md has the curve and
+the recovered lengths.
 """
 
 from __future__ import annotations
@@ -12,22 +13,13 @@ import pytest
 import xarray as xr
 
 from catenary.cli import main
+from tests.conftest import FE_F_MAX_HZ
 
 pytestmark = pytest.mark.slow
 
 
-@pytest.fixture(scope="module")
-def reference(tmp_path_factory, basis_cache):
-    d = tmp_path_factory.mktemp("fe-identify")
-    cache = basis_cache
-    ref = d / "reference.nc"
-    args = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3"]
-    assert main([*args, "--cache-dir", str(cache), "--out", str(ref)]) == 0
-    return d, cache, ref
-
-
-def test_synthetic_reference_holds_truth_and_statistics(reference):
-    _, _, ref = reference
+def test_synthetic_reference_holds_truth_and_statistics(fe_reference):
+    _, _, ref = fe_reference
     with xr.open_dataset(ref) as ds:
         truth = ds.true_parameters
         droppers = [str(n).startswith("L_d.s03") for n in ds.parameter.values]
@@ -39,11 +31,12 @@ def test_synthetic_reference_holds_truth_and_statistics(reference):
         assert 130.0 < float(ds.mean_contact_force) < 155.0  # static uplift 142 N
 
 
-def test_a4_on_span_3_reduces_error(reference):
-    """Two passes of A4 over span 3 (16 calls per pair): measured ErrorFc 47.3 N -> 11.9 N
-    (4.0x). Lowering ErrorFc does not bring the geometry to the truth: some pairs land in
-    wrong basins (docs/bayesian-optimisation.md)."""
-    d, cache, ref = reference
+def test_a4_on_span_3_reduces_error(fe_reference, tmp_path):
+    """Two passes of A4 over span 3 (16 calls per pair), modes below 20 Hz: measured ErrorFc
+    54.0 N -> 17.5 N (3.1x). Lowering ErrorFc does not bring the geometry to the truth: some
+    pairs land in wrong basins (docs/bayesian-optimisation.md)."""
+    _, cache, ref = fe_reference
+    d = tmp_path
     cfg = d / "bo.toml"
     cfg.write_text(
         "seed = 0\n[bo]\nn_calls = 16\nbatch_size = 4\nacq_func = 'EI'\n"
@@ -53,8 +46,8 @@ def test_a4_on_span_3_reduces_error(reference):
     )
     out = d / "identify.nc"
     argv = ["identify", "ca220-small", "--reference", str(ref), "--algorithm", "A4"]
-    argv += ["--spans", "3:3", "--config", str(cfg), "--cache-dir", str(cache), "--out", str(out)]
-    assert main(argv) == 0
+    argv += ["--spans", "3:3", "--config", str(cfg), "--f-max", str(FE_F_MAX_HZ)]
+    assert main([*argv, "--cache-dir", str(cache), "--out", str(out)]) == 0
     with xr.open_dataset(out) as ds:
         initial = float(ds.initial_error)
         best = float(ds.best_error)
@@ -65,7 +58,7 @@ def test_a4_on_span_3_reduces_error(reference):
         misfit = (ds.best_force.values - ds.reference_force.values)[sector]
         moved = np.count_nonzero(ds.estimate.values)
     assert initial > 20.0
-    assert best < initial / 3.5
+    assert best < initial / 2.5
     # the stored best error is the RMS misfit of the stored best force over the sector (eq. 1)
     assert best == pytest.approx(float(np.sqrt(np.mean(misfit**2))), rel=1e-9)
     # every evaluation belongs to a subproblem, plus the initial and the final run
@@ -76,7 +69,7 @@ def test_a4_on_span_3_reduces_error(reference):
 def test_budget_exits_0_with_a_result_and_continues_to_the_fresh_run(fe_reference, tmp_path):
     """`catenary identify --max-evaluations 9` exits 0 with a valid identify.nc (stop_reason
     budget); rerun with 13, the first 9 are replayed; equal to a fresh run with 13."""
-    from tests.conftest import FE_F_MAX_HZ, FE_TINY_CONFIG
+    from tests.conftest import FE_TINY_CONFIG
 
     _, cache, ref = fe_reference
     cfg = tmp_path / "bo.toml"

@@ -409,8 +409,9 @@ def test_run_mpi_solves_the_modal_basis_on_both_ranks(fe_reference, tmp_path):
 
 @pytest.mark.slow
 def test_gn_flow_on_two_ranks_matches_serial(gn_reference, tmp_path):
-    """``mpirun -n 2 python -m flows.run_mpi identify`` with algorithm GN: the window tasks'
-    Jacobian batches go to both ranks; the result equals the serial direct run to 1e-9 m."""
+    """``mpirun -n 2 python -m flows.run_mpi identify`` with algorithm GN on one window (span
+    3; the GN flow with two windows is the test above): the window task's Jacobian batches go
+    to both ranks; the result equals the serial direct run to 1e-9 m."""
     import json
 
     import xarray as xr
@@ -420,7 +421,7 @@ def test_gn_flow_on_two_ranks_matches_serial(gn_reference, tmp_path):
     from tests.support.gn_fe import GN_FE_CONFIG, gn_spec
 
     cache, ref, survey = gn_reference
-    spec = gn_spec(cache, ref, survey)
+    spec = gn_spec(cache, ref, survey, spans=(3, 3))
     out = tmp_path / "mpi.nc"
     params = {"spec": spec, "config": GN_FE_CONFIG, "out": str(out)}
     env = dict(os.environ, PREFECT_HOME=str(tmp_path / "home"))
@@ -431,7 +432,7 @@ def test_gn_flow_on_two_ranks_matches_serial(gn_reference, tmp_path):
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
     log = r.stdout + r.stderr
     assert r.returncode == 0 and '"state": "COMPLETED"' in r.stdout, log
-    assert "on 2 worker(s)" in log and "joint-posterior: chi2/nu" in log
+    assert "on 2 worker(s)" in log and "window-03: chi2/nu" in log, log
     gn = build_gn(spec)
     direct = run_gn(gn, SerialEvaluator(gn.forward_factory.build()), GN_FE_CONFIG,
                     str(tmp_path / "serial.nc"))  # fmt: skip

@@ -36,12 +36,13 @@ def make_gn_reference(
     return cache, ref, folder / "reference.survey.csv"
 
 
-def gn_spec(cache: Path, ref: Path, survey: Path | None) -> dict:
-    """The IdentificationSpec dict of the GN problem (force record and survey)."""
+def gn_spec(cache: Path, ref: Path, survey: Path | None, spans: tuple[int, int] = (3, 4)) -> dict:
+    """The IdentificationSpec dict of the GN problem (force record and survey) on ``spans``
+    (first, last): both drawn spans by default, one window per span."""
     from problem.spec import ForwardSpec, IdentificationSpec, Observation
 
     fwd = ForwardSpec("ca220-small", f_max=FE_F_MAX_HZ, cache_dir=str(cache))
     obs = [Observation("force", str(ref))]
     if survey is not None:
         obs.append(Observation("survey", str(survey)))
-    return IdentificationSpec(fwd, tuple(obs), "GN", (3, 4)).to_dict()
+    return IdentificationSpec(fwd, tuple(obs), "GN", spans).to_dict()

@@ -153,6 +153,26 @@ def second_reference(tmp_path_factory, basis_cache):
     return d / "reference.nc"
 
 
+@pytest.fixture(scope="session")
+def two_a4_line(tmp_path_factory, basis_cache, fe_reference, second_reference):
+    """(manifest, forward options, line.nc of ``catenary line``) of the two-section line of
+    tests/support/line_fe.py on the records of seeds 3 and 4, built once per run: the line tests
+    run it their own way and compare with this direct run. Every process reads the same record
+    files (those of the process that built it)."""
+    from catenary.cli import main
+    from tests.support.line_fe import two_a4_sections
+
+    opts = {"f_max": FE_F_MAX_HZ, "cache_dir": str(basis_cache)}
+
+    def build(d):
+        manifest = two_a4_sections(fe_reference[2], second_reference, d)
+        argv = ["line", str(manifest), "--out", str(d / "direct.nc"), "--f-max", str(FE_F_MAX_HZ)]
+        assert main([*argv, "--cache-dir", str(basis_cache)]) == 0
+
+    d = built_once(tmp_path_factory, "two-a4-line", build)
+    return d / "line.toml", opts, d / "direct.nc"
+
+
 def fe_spec(cache, ref, algorithm: str = "A4", spans=(3, 3)) -> dict:
     """The IdentificationSpec dict of the small FE identification on ``ref``."""
     from problem.spec import ForwardSpec, IdentificationSpec, Observation

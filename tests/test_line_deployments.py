@@ -12,17 +12,12 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from catenary.cli import main
-from tests.conftest import FE_F_MAX_HZ
-from tests.test_line_run import two_a4_sections
 from tests.test_prefect_crash import BIN, Server
 
 
 @pytest.mark.slow
-def test_sections_as_deployment_runs_equal_the_direct_line(
-    fe_reference, second_reference, tmp_path
-):
-    manifest, opts = two_a4_sections(fe_reference, second_reference, tmp_path, "deployed line")
+def test_sections_as_deployment_runs_equal_the_direct_line(two_a4_line, tmp_path):
+    manifest, opts, direct = two_a4_line
     srv = Server(tmp_path)
     try:
         srv.start_server()
@@ -56,9 +51,6 @@ def test_sections_as_deployment_runs_equal_the_direct_line(
         assert b["start_time"] < a["end_time"]
     finally:
         srv.close()
-    direct = tmp_path / "direct.nc"
-    argv = ["line", str(manifest), "--out", str(direct), "--f-max", str(FE_F_MAX_HZ)]
-    assert main([*argv, "--cache-dir", opts["cache_dir"]]) == 0
     with xr.open_dataset(out) as a, xr.open_dataset(direct) as b:
         assert list(a.section_status.values) == ["finished", "finished"]
         assert list(a.parameter.values) == list(b.parameter.values)

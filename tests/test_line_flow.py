@@ -10,10 +10,6 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from catenary.cli import main
-from tests.conftest import FE_F_MAX_HZ
-from tests.test_line_run import two_a4_sections
-
 
 @pytest.fixture(scope="module")
 def harness(tmp_path_factory):
@@ -35,15 +31,13 @@ def harness(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_line_flow_runs_sections_as_concurrent_subflows(
-    harness, fe_reference, second_reference, tmp_path
-):
+def test_line_flow_runs_sections_as_concurrent_subflows(harness, two_a4_line, tmp_path):
     from prefect.client.orchestration import get_client
     from prefect.client.schemas.filters import ArtifactFilter, ArtifactFilterKey
 
     from flows.identify_line import identify_line_flow
 
-    manifest, opts = two_a4_sections(fe_reference, second_reference, tmp_path, "flow line")
+    manifest, opts, direct = two_a4_line
     out = tmp_path / "line.nc"
     state = identify_line_flow(manifest=str(manifest), out=str(out), max_concurrent=2,
                                forward_options=opts, return_state=True)  # fmt: skip
@@ -59,9 +53,7 @@ def test_line_flow_runs_sections_as_concurrent_subflows(
         (art,) = client.read_artifacts(artifact_filter=ArtifactFilter(key=ArtifactFilterKey(
             any_=["line-summary"])))  # fmt: skip
         assert "| s1 | finished |" in art.data and "| s2 | finished |" in art.data
-    direct = tmp_path / "direct.nc"
-    argv = ["line", str(manifest), "--out", str(direct), "--f-max", str(FE_F_MAX_HZ)]
-    assert main([*argv, "--cache-dir", opts["cache_dir"]]) == 0
     with xr.open_dataset(out) as a, xr.open_dataset(direct) as b:
         assert list(a.parameter.values) == list(b.parameter.values)
-        np.testing.assert_array_equal(a.estimate.values, b.estimate.values)
+        # the direct run may be another process's (BLAS reductions may round differently)
+        np.testing.assert_allclose(a.estimate.values, b.estimate.values, rtol=0, atol=1e-9)

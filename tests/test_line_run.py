@@ -14,30 +14,7 @@ import xarray as xr
 
 from catenary.cli import main
 from tests.conftest import FE_F_MAX_HZ
-
-CONFIG = (
-    "seed = 0\n[bo]\nn_calls = 2\nbatch_size = 2\nn_initial_points = 2\nn_points = 100\n"
-    "gp_restarts = 0\nacq_func = 'EI'\n[schedule]\nmax_inner = 1\n"
-)
-
-
-def two_a4_sections(fe_reference, second_reference, tmp_path, line_name: str):
-    """(manifest, forward options) of a two-section ca220-small line (A4): the records of
-    ``fe_reference`` (seed 3) and ``second_reference`` (seed 4), span 3's droppers."""
-    _, cache, ref3 = fe_reference
-    ref4 = tmp_path / "s2.nc"
-    shutil.copy(second_reference, ref4)
-    (tmp_path / "a4.toml").write_text(CONFIG)
-    manifest = tmp_path / "line.toml"
-    manifest.write_text(
-        f'[line]\nname = "{line_name}"\noverlap_spans = 1\n'
-        + "".join(
-            f'[[section]]\nname = "{n}"\ncase = "ca220-small"\nrecords = ["{r}"]\n'
-            'algorithm = "A4"\nconfig = "a4.toml"\n'
-            for n, r in (("s1", ref3), ("s2", ref4))
-        )
-    )
-    return manifest, {"f_max": FE_F_MAX_HZ, "cache_dir": str(cache)}
+from tests.support.line_fe import A4_SECTION_CONFIG
 
 
 @pytest.mark.slow
@@ -57,7 +34,7 @@ def test_line_of_three_sections_with_one_failure_and_a_rerun(
     for v in ("contact_force", "contact_force_filtered"):
         bad[v].attrs["units"] = "kN"
     bad.to_netcdf(refs["s2"])
-    (tmp_path / "a4.toml").write_text(CONFIG)
+    (tmp_path / "a4.toml").write_text(A4_SECTION_CONFIG)
     manifest = tmp_path / "line.toml"
     manifest.write_text(
         '[line]\nname = "test line"\noverlap_spans = 1\n'

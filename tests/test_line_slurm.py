@@ -14,19 +14,16 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from catenary.cli import main
-from tests.conftest import FE_F_MAX_HZ
-from tests.test_line_run import two_a4_sections
 from tests.test_slurm_cluster import ROOT, needs_slurm, serve_on_slurm_pool, wait_for_free_node
 
 
 @needs_slurm
 @pytest.mark.slow
-def test_line_sections_as_slurm_jobs(fe_reference, second_reference, tmp_path):
+def test_line_sections_as_slurm_jobs(two_a4_line, tmp_path):
     from tests.test_prefect_crash import Server
 
     wait_for_free_node()
-    manifest, opts = two_a4_sections(fe_reference, second_reference, tmp_path, "slurm line")
+    manifest, opts, direct = two_a4_line
     # one rank per job, so that the two section jobs fit the 2-core node at once
     job_vars = {"ntasks": 1, "time_limit": "00:10:00", "job_name": "catenary-test-section",
                 "python": sys.executable, "workdir": str(ROOT)}  # fmt: skip
@@ -54,9 +51,6 @@ def test_line_sections_as_slurm_jobs(fe_reference, second_reference, tmp_path):
     assert len(set(jobs)) == 2, worker_log  # one Slurm job per section
     for j in jobs:
         assert f"job {j} ended with exit code 0" in worker_log
-    direct = tmp_path / "direct.nc"
-    argv = ["line", str(manifest), "--out", str(direct), "--f-max", str(FE_F_MAX_HZ)]
-    assert main([*argv, "--cache-dir", opts["cache_dir"]]) == 0
     with xr.open_dataset(out) as a, xr.open_dataset(direct) as b:
         assert list(a.section_status.values) == ["finished", "finished"]
         np.testing.assert_allclose(a.estimate.values, b.estimate.values, rtol=0, atol=1e-9)

@@ -14,9 +14,9 @@ export PREFECT_SERVER_EPHEMERAL_STARTUP_TIMEOUT_SECONDS ?= 120
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba-cache
 OUT ?= out/demo
 MPIRUN := mpirun -n 2
-# pytest-xdist workers of the serial tiers; test groups: tests/conftest.py
+# pytest-xdist workers of the serial tiers; test groups and their order: tests/conftest.py
 WORKERS ?= 2
-XDIST := -n $(WORKERS) --dist loadgroup
+XDIST := -n $(WORKERS) --dist loadgroup --no-loadscope-reorder
 
 .PHONY: setup demo test check test-serial test-fast test-mpi lint slurm-up bench bench-full clean
 

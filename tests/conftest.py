@@ -32,10 +32,11 @@ def pytest_collection_modifyitems(config, items):
     """Groups for ``pytest -n 2 --dist loadgroup``: every test of a module that uses the Slurm
     cluster runs on one worker (one node, its jobs would queue behind each other), and so does
     every test of a module with a module-scoped fixture (built once, not once per worker).
-    Under xdist the modules are reordered, each kept whole: the Slurm ones, then those with a
-    slow test, then the rest, so that the long groups do not start last."""
+    Under xdist the tests are reordered (the Makefile turns off xdist's own reordering by group
+    size, ``--no-loadscope-reorder``, so that this order holds): the Slurm group, then the
+    groups with a slow test and the slow tests, then the rest, so that the long units start
+    first and the short ones fill both workers at the end."""
     slurm = {it.module.__name__ for it in items if it.get_closest_marker("cluster") is not None}
-    slow = {it.module.__name__ for it in items if it.get_closest_marker("slow") is not None}
     for it in items:
         if it.get_closest_marker("xdist_group") is not None:
             continue
@@ -48,8 +49,21 @@ def pytest_collection_modifyitems(config, items):
         if "module" in scopes:
             it.add_marker(pytest.mark.xdist_group(module))
     if os.environ.get("PYTEST_XDIST_WORKER"):
-        rank = {m: (0 if m in slurm else 1 if m in slow else 2) for m in slurm | slow}
-        items.sort(key=lambda it: rank.get(it.module.__name__, 2))  # stable: modules stay whole
+
+        def group(it):
+            m = it.get_closest_marker("xdist_group")
+            return None if m is None else (m.args[0] if m.args else m.kwargs.get("name"))
+
+        slow = {group(it) for it in items if it.get_closest_marker("slow") is not None}
+
+        def rank(it):
+            g = group(it)
+            if g == "slurm":
+                return 0
+            slow_test = it.get_closest_marker("slow") is not None
+            return 1 if slow_test or (g is not None and g in slow) else 2
+
+        items.sort(key=rank)  # stable: a group's tests stay in their order
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -12,6 +12,7 @@ spans that the record's sector does not cover, are one-line errors.
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 
@@ -94,11 +95,10 @@ def _one_line_error(argv) -> str:
     return lines[0]
 
 
-def test_records_of_two_geometries_at_one_speed_are_refused(records):
+def test_records_of_two_geometries_at_one_speed_are_refused(records, second_reference):
     d, common, refs, _ = records
-    other = d / "seed4.nc"
-    argv = ["synth", "ca220-small", "--seed", "4", "--dropper-spans", "3:3", "--out", str(other)]
-    assert main([*argv, *common]) == 0
+    other = d / "seed4.nc"  # another geometry (seed 4) at 192 km/h, in the same basis cache
+    shutil.copy(second_reference, other)
     line = _one_line_error(
         ["identify", "ca220-small", "--algorithm", "GN", "--spans", "3:3", "--reference",
          str(refs[192]), "--reference", str(other), "--out", str(d / "x.nc"), *common]

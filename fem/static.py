@@ -451,9 +451,13 @@ def solve_static_batch(
     residual. A candidate leaves the batch for its own full Newton from ``initial.u``
     (``solve_static(..., u0=initial.u)``) when its residual is not below ``max_ratio`` times
     the residual two steps before (the max norm may stay level for one step: 1.74e-4 ->
-    1.61e-4 -> 1.1e-7 N on a messenger-height column) or after ``max_it`` steps. Each result
-    is its own full solve's equilibrium within 1e-9 m (``tests/test_batched_static.py``); a
-    column's iterates do not depend on the other columns.
+    1.61e-4 -> 1.1e-7 N on a messenger-height column) or after ``max_it`` steps. A candidate
+    below ``atol`` takes one more correction (kept if it lowers the residual): modified Newton
+    contracts linearly and stops just under ``atol`` (2e-11 m from the full solve, which ends
+    far below it), and ranks whose incumbents differ by rounding would keep that difference
+    instead of converging it away. Each result is its own full solve's equilibrium within
+    1e-9 m (``tests/test_batched_static.py``); a column's iterates do not depend on the other
+    columns.
     """
     k = len(deviations)
     if k == 0:
@@ -469,6 +473,7 @@ def solve_static_batch(
     live = [c for c in range(k) if history[c][-1] >= atol]
     done = {c: 0 for c in range(k) if c not in live}
     failed = []
+    settled: dict[int, np.ndarray] = {}  # below atol: one more correction from this u
     for it in range(max_it):
         if not live:
             break
@@ -481,8 +486,14 @@ def solve_static_batch(
             r[:, c] = residual(model, u[:, c], L0[c], delta[c])[0]
             h = history[c]
             h.append(float(np.max(np.abs(r[:, c]))))
-            if h[-1] < atol:
+            if c in settled:  # the correction after convergence, kept if it helped
+                if not h[-1] < h[-2]:
+                    u[:, c] = settled[c]
+                    h.pop()
                 done[c] = it + 1
+            elif h[-1] < atol:
+                settled[c] = u[:, c].copy()
+                still.append(c)
             elif not h[-1] <= max_ratio * h[max(len(h) - 3, 0)]:
                 failed.append(c)
             else:

@@ -314,7 +314,7 @@ def test_gn_flow_runs_one_task_per_window_and_equals_the_direct_run(
     harness, gn_reference, tmp_path, monkeypatch
 ):
     """GN on the FE problem (force + survey, two windows): one task run per window and one for
-    the joint posterior; the forward fails once inside window-04, whose task retry replays
+    the joint posterior; the forward fails once inside window-03, whose task retry replays
     the window's journal; the direct ``run_gn`` on the same journals replays every evaluation
     (the same path) and writes the same result."""
     import xarray as xr
@@ -334,11 +334,12 @@ def test_gn_flow_runs_one_task_per_window_and_equals_the_direct_run(
     def faulty_build(spec, **kw):
         gn = build_gn(spec, **kw)
         f = gn.forward_factory
-        # window-04 starts after 34 + 34 static solves and window-03's 34 simulations
+        # after 34 + 33 static solves, window-03's start point and its 32 columns (one
+        # journaled batch each), call 101 is its first trial run
         gn.forward_factory = ForwardFactory(
             "tests.support.faulty_forward:faulty_forward",
             {"target": f.target, "kwargs": f.kwargs, "fail_marker": str(marker),
-             "fail_after_calls": 112},
+             "fail_after_calls": 100},
         )  # fmt: skip
         return gn
 
@@ -350,7 +351,7 @@ def test_gn_flow_runs_one_task_per_window_and_equals_the_direct_run(
     names = _task_run_names(state)
     assert sorted(set(names)) == sorted(["modal-basis", "prepare-gauss-newton", *GN_FE_STEPS])
     assert summary["steps"] == GN_FE_STEPS
-    assert 0 < summary["n_replayed"] < 40  # window-04's batches journaled before the failure
+    assert 0 < summary["n_replayed"] < 40  # window-03's batches journaled before the failure
     assert summary["n_computed"] == summary["n_evaluations"] - summary["n_replayed"]
     # the direct run replays the flow's journals: every evaluation, same parameter vectors
     gn = build_gn(spec)

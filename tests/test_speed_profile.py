@@ -14,6 +14,7 @@ from fem.dynamic_state import DynamicState
 from fem.dynamics import simulate, simulate_batch
 from fem.run_settings import RunSettings
 from fem.speed_profile import SpeedProfile, read_speed_profile
+from tests.support.dense_small import OUTPUTS as DENSE_OUTPUTS
 from tests.support.dense_small import dense_small
 
 X_END = 112.0  # m: from mast 2 (40 m) into span 3
@@ -22,16 +23,7 @@ V = 192.0 / 3.6  # m/s, the case speed
 BASE = RunSettings(float32_rows=False, x_end=X_END, n_modes=300)
 # +-8 % about the case speed: up from 40 m to 70 m, down to 100 m, constant after
 RAMP = SpeedProfile((30.0, 40.0, 70.0, 100.0, 130.0), (V, V, 1.08 * V, 0.92 * V, 0.92 * V))
-OUTPUTS = (
-    "contact_force",
-    "contact_force_filtered",
-    "contact_force_wire",
-    "wire_height_at_contact",
-    "pantograph_displacement",
-    "uplift_steady_arm",
-    "n_slack_droppers",
-    "dropper_slack_count",
-)
+OUTPUTS = ("contact_force", *DENSE_OUTPUTS)  # the raw force, then what dense runs compare
 
 
 @pytest.fixture(scope="module")

@@ -104,36 +104,43 @@ def hessian_covariance(
     jacobian_w: np.ndarray,
     prior_std: np.ndarray,
     directions: np.ndarray,
-    hessian_v: np.ndarray,
+    block: np.ndarray,
     among: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, float, int]:
     """(p, p) covariance from the measured Hessian of Phi in the span of ``directions``.
 
-    directions : (p, k) orthonormal (scaled variables), zero outside ``among``; hessian_v :
-    (p, k) the measured products ``H v`` (half the Hessian of Phi, scaled). Among the variables
+    directions : (p, k) orthonormal (scaled variables), zero outside ``among``; block : (k, k)
+    the measured ``V^T H V`` (H half the Hessian of Phi, scaled). Among the variables
     ``among`` (default all) H is ``V sym(V^T H V) V^T`` in that span and Gauss-Newton's outside
-    it and across, with eigenvalues floored at 1 (the prior's: never wider than the prior). A
-    variable outside ``among`` (at a bound) keeps its Gauss-Newton variance and is uncorrelated
-    with the others: a posterior conditional on the bound (mixing J^T J's cross terms with a
-    measured block can make H indefinite). Returns (covariance, measured ``v^T H v``, the lowest
-    eigenvalue of the measured block, the number of eigenvalues floored at the prior's)."""
+    it and across, with eigenvalues floored at 1 (the prior's: never wider than the prior).
+
+    A variable outside ``among`` (at a bound, not probed) keeps its Gauss-Newton variance and
+    correlations: the covariance is Gauss-Newton's plus, on the ``among`` block, the change the
+    measured curvature makes to the covariance conditional on the others held (``C_meas|b -
+    C_GN|b``). Conditioning alone would narrow the variables coupled to the held one (a twin
+    wire's partner: 0.08 against 0.21 mm on ca220-small span 3 with the head mass calibrated),
+    and mixing J^T J's cross terms with a measured block can make H indefinite. Positive
+    definite whenever the measured block is: the result is at least ``C_meas|b`` on the block.
+    Returns (covariance, measured ``v^T H v``, the lowest eigenvalue of the measured block, the
+    number of eigenvalues floored at the prior's)."""
     s = np.asarray(prior_std, dtype=float)
     js = np.asarray(jacobian_w, dtype=float) * s
     h = js.T @ js + np.eye(s.size)
     keep = np.ones(s.size, bool) if among is None else np.asarray(among, dtype=bool)
     v = np.asarray(directions, dtype=float)[keep]
-    m = v.T @ np.asarray(hessian_v, dtype=float)[keep]
+    m = np.asarray(block, dtype=float)
     m = 0.5 * (m + m.T)
     hk = h[np.ix_(keep, keep)]
     q = v @ v.T
     out = np.eye(q.shape[0]) - q  # the complement keeps Gauss-Newton's blocks
     hk = out @ hk @ out + out @ hk @ q + q @ hk @ out + v @ m @ v.T
     w, u = np.linalg.eigh(0.5 * (hk + hk.T))
-    cov = np.zeros_like(h)
-    cov[np.ix_(keep, keep)] = (u / np.maximum(w, 1.0)) @ u.T
-    if not keep.all():
-        gn = np.linalg.inv(h)
-        cov[~keep, ~keep] = np.diag(gn)[~keep]
+    measured = (u / np.maximum(w, 1.0)) @ u.T
+    if keep.all():
+        cov = measured
+    else:
+        cov = np.linalg.inv(h)
+        cov[np.ix_(keep, keep)] += measured - np.linalg.inv(h[np.ix_(keep, keep)])
     lowest = float(np.linalg.eigvalsh(m)[0]) if m.size else float("nan")
     return s[:, None] * cov * s[None, :], np.diag(m).copy(), lowest, int(np.sum(w <= 1.0))
 

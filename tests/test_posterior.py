@@ -91,15 +91,15 @@ def test_hessian_covariance_is_the_inverse_of_the_measured_hessian():
     v, _ = weakest_hessian_directions(J, s, 4)
     js = J * s
     h_gn = js.T @ js + np.eye(4)
-    cov, m, _, _ = hessian_covariance(J, s, v, h_gn @ v)  # measured = Gauss-Newton's: Laplace
+    cov, m, _, _ = hessian_covariance(J, s, v, v.T @ h_gn @ v)  # measured = Gauss-Newton's: Laplace
     np.testing.assert_allclose(cov, laplace_covariance(J, s), rtol=1e-8, atol=1e-16)
     e = rng.normal(size=(4, 4))
     h = h_gn + 0.3 * np.min(np.linalg.eigvalsh(h_gn)) * (e + e.T) / 4  # a residual-curvature term
-    cov, m, _, _ = hessian_covariance(J, s, v, h @ v)
+    cov, m, _, _ = hessian_covariance(J, s, v, v.T @ h @ v)
     np.testing.assert_allclose(cov / np.outer(s, s), np.linalg.inv(h), rtol=1e-8)
     np.testing.assert_allclose(m, np.einsum("ik,ij,jk->k", v, h, v), rtol=1e-12)
     # in the span of two directions only: the complement and the cross terms stay Gauss-Newton's
-    cov2, *_ = hessian_covariance(J, s, v[:, :2], h @ v[:, :2])
+    cov2, *_ = hessian_covariance(J, s, v[:, :2], v[:, :2].T @ h @ v[:, :2])
     q = v[:, :2] @ v[:, :2].T
     want = h_gn - q @ h_gn @ q + q @ h @ q
     np.testing.assert_allclose(cov2 / np.outer(s, s), np.linalg.inv(want), rtol=1e-8)
@@ -112,23 +112,32 @@ def test_an_indefinite_measured_hessian_is_reported_and_floored_at_the_prior():
     w, u = np.linalg.eigh(js.T @ js + np.eye(4))
     w[1] = -5.0  # gradient differences across a kink: no quadratic fits Phi there
     h = (u * w) @ u.T
-    cov, _, lowest, floored = hessian_covariance(J, s, v, h @ v)
+    cov, _, lowest, floored = hessian_covariance(J, s, v, v.T @ h @ v)
     assert abs(lowest + 5.0) < 1e-8 and floored == 1
     scaled = cov / np.outer(s, s)
     assert abs(u[:, 1] @ scaled @ u[:, 1] - 1.0) < 1e-10  # the prior's variance there
-    _, _, lowest, floored = hessian_covariance(J, s, v, (js.T @ js + np.eye(4)) @ v)
+    _, _, lowest, floored = hessian_covariance(J, s, v, v.T @ (js.T @ js + np.eye(4)) @ v)
     assert lowest > 1.0 and floored == 0
 
 
-def test_a_variable_at_a_bound_keeps_its_gauss_newton_variance_uncorrelated():
+def test_a_variable_at_a_bound_keeps_its_gauss_newton_variance_and_correlations():
     J, s = _jacobian(5, 25, [3e4, 1e4, 3e3, 1e3])
+    J[:, 3] = J[:, 2] + 0.05 * J[:, 3]  # the held variable strongly coupled to the third one
     among = np.array([True, True, True, False])
     v, _ = weakest_hessian_directions(J, s, 3, among=among)
     js = J * s
     h = js.T @ js + np.eye(4)
-    cov, *_ = hessian_covariance(J, s, v, 0.5 * (h @ v), among)  # half the curvature inside
+    cov, *_ = hessian_covariance(J, s, v, 0.5 * (v.T @ h @ v), among)  # half the curvature inside
     gn = laplace_covariance(J, s)
-    assert abs(cov[3, 3] - gn[3, 3]) < 1e-12 and np.all(cov[3, :3] == 0.0)
-    inside = np.linalg.inv(h[:3, :3]) * 2.0 * 0.0125**2  # h halved among the free three
-    np.testing.assert_allclose(cov[:3, :3], inside, rtol=1e-8)
-    assert np.all(np.linalg.eigvalsh(cov) > 0)
+    # the held variable: Gauss-Newton's variance and its correlations, as if not held
+    assert abs(cov[3, 3] - gn[3, 3]) < 1e-12 * gn[3, 3]
+    np.testing.assert_allclose(cov[3, :3], gn[3, :3], rtol=1e-8)
+    # the others: Gauss-Newton's plus the measured change of their conditional covariance
+    cond_gn = np.linalg.inv(h[:3, :3]) * 0.0125**2
+    want = gn[:3, :3] + 2.0 * cond_gn - cond_gn  # halved curvature: conditional doubled
+    np.testing.assert_allclose(cov[:3, :3], want, rtol=1e-8)
+    # a lower measured curvature never narrows: not even the held variable's partner, which a
+    # posterior conditional on the bound would pin (its variance there is cond_gn's)
+    assert np.all(np.diag(cov) >= np.diag(gn) * (1 - 1e-12))
+    assert cov[2, 2] > 10.0 * cond_gn[2, 2]
+    assert np.all(np.linalg.eigvalsh(cov / np.outer(s, s)) > 0)

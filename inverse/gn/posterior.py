@@ -54,8 +54,9 @@ class WindowPosterior(WindowBase):
         for d in np.flatnonzero(probed):
             gp, gm = (self.half_gradient(t) for t in states[2 * d : 2 * d + 2])
             hv[:, d] = (gp - gm) / (2.0 * steps[d])
+        block = v[:, probed].T @ hv[:, probed]  # V^T H V: all the covariance takes of H v
         cov, measured, lowest, floored = hessian_covariance(
-            J, self.scale, v[:, probed], hv[:, probed], inside
+            J, self.scale, v[:, probed], block, inside
         )
         full = lam.copy()
         full[probed] = measured

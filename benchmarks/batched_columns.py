@@ -169,7 +169,6 @@ def main() -> None:
     from mpi4py import MPI
 
     from benchmarks.bandwidth import measure
-    from fem.dynamic_state import DynamicState
     from fem.modal_system import batch_member, modal_system
     from fem.newmark_kernel import LAST_BATCH_STATS, run_modal, run_modal_batch
     from fem.restart import follow_static_change
@@ -239,10 +238,7 @@ def main() -> None:
     shared, _geo, pm = modal_system(s.model, s.nominal, s.basis, s.n_modes,
                                     basis_static=s.nominal, float32_rows=False)  # fmt: skip
     members = [batch_member(shared, s.model, st, True) for st in statics]
-    base = fwd._incumbent_run(inc_f, restart, True, None,
-                              {"n_modes": s.n_modes, "basis_static": s.nominal,
-                               "float32_rows": False})  # fmt: skip
-    st0 = DynamicState.from_dataset(base)
+    st0 = fwd._incumbent_run(inc_f, restart, True, None).state
     states = [follow_static_change(st0, geo, pm) for _sys, geo in members]
     if args.tile > 1:
         members, states = _tiled(members, states, args.tile)

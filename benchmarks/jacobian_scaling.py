@@ -12,14 +12,19 @@ A child builds the FE forward of the case (``problem.identifiability``: the forc
 speed, its nuisances, all parameters of the spans: droppers and masts), warms every rank up (one
 full run each: numba, basis rows), then times one ``jacobian_at`` at the design through the
 ``MPIEvaluator``: one full run, then all columns as one batch (forward differences, restarted
-one span before the parameter's span, ``restart_per = "span"``). Each rank computes the
-incumbent's state once per restart position it meets (the forward caches it per process).
+one span before the parameter's span, ``restart_per = "span"``). Rank 0 runs the incumbent once
+for the batch, saving its state at every restart point, and sends each rank the states of its
+columns (``CatenaryForward.shared_state``); no other rank runs the incumbent. After the batch
+rank 0 times that run for all m columns' restart points, the bytes of its states as one message
+and their hand-over to rank 1 (pickle, send, unpickle; best of 3).
 
-Projection (n ranks, m columns shared round-robin as ``MPIEvaluator`` does): a rank's batch time
-is the sum of its columns' measured costs plus one incumbent run per restart position among them;
-an iteration adds the rank-0 serial part (the trial step's full run, the step's linear algebra,
-prediction and whitening). ``--max-columns K`` measures K columns spread over the spans and
-projects the costs to all m columns.
+Projection (n ranks, m columns): an iteration is the incumbent's one run (rank 0) + the serial
+part (the trial step's full run, the step's linear algebra, prediction and whitening) + rank 0's
+n - 1 sends of the states, one after the other + the slowest rank's columns; a rank's columns at
+one restart point run as one batched loop, K of them cost ``K c(K)``, ``c(K) = a + b / K`` fitted
+per point to the measured batch and (``--alone``) to the same columns as batches of one.
+Ownership round-robin (as ``MPIEvaluator``) and blocked (contiguous runs of columns).
+``--max-columns K`` measures K columns spread over the spans and projects the costs to all m.
 """
 
 from __future__ import annotations
@@ -77,6 +82,7 @@ def child(args) -> None:
     setup = build_setup(spec, comm)
     if comm.rank != 0:
         serve_forever(comm)
+        _answer_sends(comm)
         return
     v = setup.case.simulation.speed_kmh
     ident = build_identifiability(spec, setup.layout_full.zeros(), [f"force@{v:g}"],
@@ -104,71 +110,140 @@ def child(args) -> None:
     reqs, res = timed.results[1]
     col_cost = [r.wall_time for r in res]
     restart_x = [q.restart_x for q in reqs]
+    t_shared_batch = ev.t_shared  # rank 0: the incumbent's run for all points + the sends
+    alone = []
+    if comm.size == 1 and args.alone:  # each column as a batch of one (the cost at K = 1)
+        alone = [ev.map([q])[0].wall_time for q in reqs]
     t0 = time.perf_counter()
     prior = np.concatenate([par.prior_std[free], [20.0, 1.0, 0.005]])
     laplace_covariance(J, prior)  # the linear algebra of one LM step (an SVD of [J; prior])
     t_la = time.perf_counter() - t0
-    ev.close()
     # the serial costs, from all parameters' restart positions (span of each parameter)
     span = par.span
     pos_of = {}
     for i in range(m_all):
         x_at = par.x[par.span == span[i]].min()
         pos_of[i] = float(x_at - cfg.column_margin)
+    inc_once, share_bytes, t_msg = _shared_costs(ev, reqs, list(pos_of.values()), comm)
     print("RESULT " + json.dumps({
         "ranks": comm.size, "columns": int(n_cols), "m_all": int(m_all),
         "t_batch": t_batch, "t_jacobian_at": t_jac, "t_full_run": t_full_run, "t_full": t_full,
         "t_warm": t_warm, "t_la": t_la, "t_rank0_other": t_jac - t_full_run - t_batch,
         "col_cost": col_cost, "col_restart_x": restart_x, "col_index": free.tolist(),
-        "all_restart_x": [pos_of[i] for i in range(m_all)],
+        "col_alone": alone, "all_restart_x": [pos_of[i] for i in range(m_all)],
         "x_start": float(setup.case.mast_x[setup.case.simulation.contact_start_mast - 1]),
-        "per_rank": list(ev.rank_simulations),
+        "per_rank": list(ev.rank_simulations), "t_shared_batch": t_shared_batch,
+        "t_inc_once": inc_once, "share_bytes": share_bytes, "t_msg": t_msg,
     }), flush=True)  # fmt: skip
 
 
-def projected(costs, restart_x, x_start, t_inc, n, t_serial, blocked=False):
-    """Iteration time on ``n`` ranks: max over ranks of (its columns' costs + one incumbent run
-    per restart position among them), plus the serial part; round-robin ownership (as
-    ``MPIEvaluator``), or ``blocked``: rank r takes the r-th contiguous run of columns (the
-    columns are in track order, so a rank meets fewer restart positions)."""
-    per = [0.0] * n
-    positions = [set() for _ in range(n)]
-    m = len(costs)
-    for j, (c, x) in enumerate(zip(costs, restart_x, strict=True)):
-        r = (j * n) // m if blocked else j % n
-        per[r] += c
-        if x is not None and x > x_start + 1.0:
-            positions[r].add(x)
-    batch = max(p + t_inc * len(s) for p, s in zip(per, positions, strict=True))
-    return batch + t_serial, batch
+def _shared_costs(ev, reqs, all_x, comm) -> tuple[float, int, float]:
+    """Measured on rank 0 after the batch: s of the incumbent's one run saving its state at every
+    restart point of all m columns (``t_inc_once``), the bytes of those states as one rank's
+    message (all points: the largest share) and s to hand it to rank 1 (pickle, send, unpickle,
+    a small answer: best of 3; NaN on one rank). Closes the pool: ranks > 0 answer the sends."""
+    from problem.restart_states import message_bytes
+
+    fwd = ev._forward
+    x_start = fwd.x_grid[0]
+    inc_full = fwd.full_theta(reqs[0].incumbent)
+    points = sorted({x for x in all_x if x is not None and x > x_start + 1.0})
+    t0 = time.perf_counter()
+    fwd._save_incumbent(inc_full, points, True, None, fwd.globals_of(reqs[0].incumbent))
+    inc_once = time.perf_counter() - t0
+    keys = [fwd._key(inc_full, x, True, None, fwd.globals_of(reqs[0].incumbent)) for x in points]
+    payload = fwd._restarts.share(keys)
+    nbytes = message_bytes(payload)
+    ev.close()
+    t_msg = float("nan")
+    if comm.size > 1:
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            comm.send(payload, dest=1, tag=77)
+            comm.recv(source=1, tag=78)
+            times.append(time.perf_counter() - t0)
+        comm.send(None, dest=1, tag=77)
+        t_msg = min(times)
+    return inc_once, nbytes, t_msg
 
 
-def project_costs(base: dict, ranks) -> None:
-    """Print the projection from measured costs: per restart position the median column cost,
-    the incumbent run (the first column there on a rank also runs it: max - median), and the
-    serial part per iteration (the trial step's full run, linear algebra, the rest)."""
+def _answer_sends(comm) -> None:
+    """Rank 1 after the pool: receive rank 0's timed messages, answer each (None ends)."""
+    if comm.rank != 1:
+        return
+    while comm.recv(source=0, tag=77) is not None:
+        comm.send(b"ok", dest=0, tag=78)
+
+
+def column_costs(base: dict) -> dict:
+    """Per restart position the cost of one column in a group of K columns there, ``c(K) = a +
+    b / K`` (s): the batched loop reads the shared rows once per step for the K columns. Fitted
+    to the median cost of the position's K_x columns of the measured batch and, when measured
+    (``--alone``), its columns' median cost as batches of one; else ``c(K)`` is the batch's
+    median for every K (the cost at K_x: optimistic for smaller groups)."""
     by_x: dict = {}
-    for c, rx in zip(base["col_cost"], base["col_restart_x"], strict=True):
-        by_x.setdefault(rx, []).append(c)
-    med = {rx: statistics.median(v) for rx, v in by_x.items()}
-    incs = [max(v) - med[rx] for rx, v in by_x.items()
-            if len(v) > 1 and rx is not None and rx > base["x_start"] + 1.0]  # fmt: skip
-    t_inc = statistics.mean(incs) if incs else 0.0
-    mean_all = statistics.mean(med.values())
-    costs = [med.get(rx, mean_all) for rx in base["all_restart_x"]]
+    for j, rx in enumerate(base["col_restart_x"]):
+        by_x.setdefault(rx, []).append(j)
+    alone = base.get("col_alone") or []
+    out = {}
+    for rx, js in by_x.items():
+        c_k = statistics.median(base["col_cost"][j] for j in js)
+        k = len(js)
+        if alone and k > 1:
+            c_1 = statistics.median(alone[j] for j in js)
+            b = max(c_1 - c_k, 0.0) / (1.0 - 1.0 / k)
+            out[rx] = (c_1 - b, b)
+        else:
+            out[rx] = (c_k, 0.0)
+    return out
+
+
+def projected(model, restart_x, n, t_fixed, t_msg, blocked=False):
+    """Iteration time on ``n`` ranks (s): the incumbent's one run for all restart points and
+    the serial part (``t_fixed``), rank 0's sends of the states (``n - 1`` messages of
+    ``t_msg`` s, one after the other), then the slowest rank's columns: per restart position
+    its K columns there cost ``K c(K)`` (one batched loop). Ownership round-robin (as
+    ``MPIEvaluator``), or ``blocked``: rank r takes the r-th contiguous run of columns (the
+    columns are in track order, so a rank's columns share restart points)."""
+    m = len(restart_x)
+    groups = [dict() for _ in range(n)]
+    for j, x in enumerate(restart_x):
+        r = (j * n) // m if blocked else j % n
+        groups[r][x] = groups[r].get(x, 0) + 1
+    mean = tuple(statistics.mean(v[i] for v in model.values()) for i in (0, 1))
+
+    def cost(x, k):
+        a, b = model.get(x, mean)
+        return k * a + b
+
+    batch = max(sum(cost(x, k) for x, k in g.items()) for g in groups)
+    return t_fixed + (n - 1) * t_msg + batch, batch
+
+
+def project_costs(base: dict, ranks, t_msg: float | None = None) -> None:
+    """Print the projection from measured costs (:func:`column_costs`, :func:`projected`)."""
+    model = column_costs(base)
+    t_inc = float(base.get("t_inc_once", 0.0))
     t_serial = base["t_full_run"] + base["t_la"] + max(base["t_rank0_other"], 0.0)
-    t1, _ = projected(costs, base["all_restart_x"], base["x_start"], t_inc, 1, t_serial)
+    t_fixed = t_inc + t_serial
+    t_msg = 0.0 if t_msg is None or math.isnan(t_msg) else float(t_msg)
+    xs = base["all_restart_x"]
+    t1, _ = projected(model, xs, 1, t_fixed, 0.0)
+    fit = ", ".join(f"{x:.0f} m: {a:.3f} + {b:.3f}/K" for x, (a, b) in sorted(model.items(),
+                    key=lambda kv: -1.0 if kv[0] is None else kv[0]))  # fmt: skip
     print(
-        f"projection for all {base['m_all']} columns (median column cost per restart position, "
-        f"incumbent run {t_inc:.2f} s per rank and restart position, serial part "
-        f"{t_serial:.2f} s per iteration: the trial step's full run + linear algebra + rest):"
+        f"projection for all {base['m_all']} columns: the incumbent's run for all restart points "
+        f"once on rank 0 ({t_inc:.2f} s), its states sent to each rank ({t_msg * 1e3:.1f} ms per "
+        f"rank, one after the other; {base.get('share_bytes', 0) / 1e6:.2f} MB), serial part "
+        f"{t_serial:.2f} s per iteration (the trial step's full run + linear algebra + rest); "
+        f"a column in a group of K at its restart point costs c(K) s: {fit}"
     )
     print("ranks  iteration(s)  batch(s)  efficiency (iteration)  columns per rank"
           "  | blocked ownership: iteration(s)  efficiency")  # fmt: skip
     for n in ranks:
-        t, b = projected(costs, base["all_restart_x"], base["x_start"], t_inc, n, t_serial)
-        tb, _ = projected(costs, base["all_restart_x"], base["x_start"], t_inc, n, t_serial,
-                          blocked=True)  # fmt: skip
+        t, b = projected(model, xs, n, t_fixed, t_msg if n > 1 else 0.0)
+        tb, _ = projected(model, xs, n, t_fixed, t_msg if n > 1 else 0.0, blocked=True)
         cols = math.ceil(base["m_all"] / n)
         print(f"{n:5d}  {t:12.2f}  {b:8.2f}  {t1 / (n * t):22.2f}  {cols:16d}  | "
               f"{tb:31.2f}  {t1 / (n * tb):10.2f}")  # fmt: skip
@@ -221,6 +296,8 @@ def main(argv=None) -> int:
     p.add_argument("--cache-dir", default=None)
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--max-columns", type=int, default=None, help="measure K columns, project m")
+    p.add_argument("--alone", action="store_true",
+                   help="on 1 rank also time each column as a batch of one (c(K) fit)")  # fmt: skip
     p.add_argument("--project", type=int, nargs="+", default=[16, 64])
     p.add_argument("--ask", type=int, nargs="+", default=[16], help="BO ask(n_points=k)")
     p.add_argument(
@@ -250,6 +327,8 @@ def main(argv=None) -> int:
             cmd += ["--cache-dir", args.cache_dir]
         if args.max_columns:
             cmd += ["--max-columns", str(args.max_columns)]
+        if args.alone:
+            cmd += ["--alone"]
         out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
         line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]
         if out.returncode or not line:
@@ -278,7 +357,15 @@ def main(argv=None) -> int:
         print(f"{n:5d}  {' '.join(f'{b:.2f}' for b in busy):>16}  "
               f"{statistics.mean(busy) / max(busy):23.2f}  {x['t_batch'] - max(busy):34.3f}"
               f"  {slow:38.2f}")  # fmt: skip
-    project_costs(one or rows[0], sorted({1, *args.ranks, *args.project}))
+    two = next((x for x in rows if x["ranks"] > 1), None)
+    if two is not None:
+        print(f"states of all restart points as one rank's message: {two['share_bytes']} B, "
+              f"handed to rank 1 in {two['t_msg'] * 1e3:.2f} ms (pickle, send, unpickle; "
+              f"best of 3); rank 0's time on the states in the {two['ranks']}-rank batch "
+              f"{two['t_shared_batch']:.2f} s; the incumbent's run for all points "
+              f"{two['t_inc_once']:.2f} s")  # fmt: skip
+    project_costs(one or rows[0], sorted({1, *args.ranks, *args.project}),
+                  None if two is None else two["t_msg"])  # fmt: skip
     asks = ask_cost(args.ask)
     per_point = statistics.mean(v / k for k, v in asks.items())
     measured = ", ".join(f"k={k}: {v:.2f} s" for k, v in asks.items())

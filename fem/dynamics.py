@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Sequence
 
 import numpy as np
 import xarray as xr
@@ -35,7 +36,7 @@ from fem.run_settings import RunSettings
 from fem.signal import STAT_NAMES, contact_statistics, lowpass
 from fem.time_grid import time_grid
 
-__all__ = ["PANTO_DOFS", "RESTART_REVISION", "simulate", "simulate_batch"]
+__all__ = ["PANTO_DOFS", "RESTART_REVISION", "simulate", "simulate_batch", "simulate_saving"]
 
 PANTO_DOFS = ["head", "upper_frame", "lower_frame"]
 DEFAULT_SETTINGS = RunSettings()  # the case's run
@@ -81,6 +82,31 @@ def simulate(
     )[0]  # fmt: skip
 
 
+def simulate_saving(
+    model,
+    static,
+    basis,
+    settings: RunSettings = DEFAULT_SETTINGS,
+    *,
+    save_at: Sequence[float],
+    basis_static=None,
+) -> tuple[xr.Dataset, list[DynamicState]]:
+    """:func:`simulate` from the start, saving the state at each of ``save_at`` (m, each the
+    first step at or past it) in one run: the result (no ``state_*`` variables) and the states
+    in the order of ``save_at``. Each state is, bit for bit, the one :func:`simulate` saves
+    with ``save_state_at`` at that position alone (the run goes in segments between the saved
+    steps, as a restart continues it), so one run serves the restarts at every position."""
+    if len(save_at) == 0:
+        raise UserError("simulate_saving: save_at: no position given")
+    states: list[DynamicState] = []
+    ds = _simulate(
+        model, [static], basis, settings, batched=False, state=None,
+        save_state_at=[float(x) for x in save_at], history=None, basis_static=basis_static,
+        saved_states=states,
+    )[0]  # fmt: skip
+    return ds, states
+
+
 def simulate_batch(
     model,
     statics: list,
@@ -119,9 +145,10 @@ def _simulate(
     *,
     batched: bool,
     state: DynamicState | xr.Dataset | None,
-    save_state_at: float | None,
+    save_state_at: float | Sequence[float] | None,
     history: xr.Dataset | None,
     basis_static,
+    saved_states: list | None = None,
 ) -> list[xr.Dataset]:
     x_start, x_end = rs.x_start, rs.x_end  # None: derived below, per the case
     case = model.case
@@ -227,21 +254,27 @@ def _simulate(
     if not batched:
         sys, geo, pm, state, first = cands[0]
         run_state = state.copy()  # the kernel advances it in place
-        saved = None
-        if save_state_at is not None:
+        at = [] if save_state_at is None else list(np.atleast_1d(save_state_at))
+        n_saves = []
+        for x_save in at:
             if rs.speed_profile is None:
-                n_save = int(np.ceil((save_state_at - xs) / (v * dt) - 1e-9)) - state.step
+                n_save = int(np.ceil((x_save - xs) / (v * dt) - 1e-9)) - state.step
             else:  # the first step at or past save_state_at
-                n_save = int(np.searchsorted(grid.positions, save_state_at - 1e-9)) - state.step
+                n_save = int(np.searchsorted(grid.positions, x_save - 1e-9)) - state.step
             if not 0 < n_save < n_run:
-                raise UserError(f"simulate: save_state_at: {save_state_at} m is outside the run")
-            o1 = run_modal(sys, run_state, n_save, **windows)
-            saved = run_state.copy()
-            saved.wire_static = wire_static_at(geo, saved.x)
-            o2 = run_modal(sys, run_state, n_run - n_save, **windows)
-            outs = [o1, o2]
-        else:
-            outs = [run_modal(sys, run_state, n_run, **windows)]
+                raise UserError(f"simulate: save_state_at: {x_save} m is outside the run")
+            n_saves.append(n_save)
+        # the run in segments between the saved steps: the same steps as one run, bit for bit
+        outs, states, done = [], {}, 0
+        for n_save in sorted(set(n_saves)):
+            outs.append(run_modal(sys, run_state, n_save - done, **windows))
+            done = n_save
+            states[n_save] = run_state.copy()
+            states[n_save].wire_static = wire_static_at(geo, states[n_save].x)
+        outs.append(run_modal(sys, run_state, n_run - done, **windows))
+        if saved_states is not None:
+            saved_states.extend(states[n] for n in n_saves)
+        saved = states[n_saves[0]] if len(at) == 1 and saved_states is None else None
         runs = [(outs, run_state, saved)]
     else:  # one batched loop; no saved state
         if save_state_at is not None:

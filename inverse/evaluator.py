@@ -3,7 +3,9 @@
 The inverse layer never imports PETSc. It sees a *forward function* that maps a full parameter
 vector ``theta`` (m, ordered as the parameter layout's names) to the filtered contact force on
 a fixed sample grid, and an :class:`Evaluator` that runs a batch of such calls, serially or on
-MPI ranks (see ``inverse/mpi_evaluator.py``).
+MPI ranks (see ``inverse/mpi_evaluator.py``). A forward may offer ``batch(requests)`` (a share
+of a batch in one call) and ``shared_state(requests)`` / ``receive_shared_state(shared)`` (what
+the candidates of a batch share, made once and handed to the processes that evaluate them).
 """
 
 from __future__ import annotations

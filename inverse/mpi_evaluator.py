@@ -7,7 +7,11 @@ static model and modal basis once and keeps them) and evaluates the candidates i
 Candidate ``j`` of a batch runs on rank ``j % size`` (rank 0 included unless
 ``root_computes=False``); each rank gets its share in one call
 (:func:`~inverse.evaluator.evaluate_share`: the forward's ``batch`` when it has one) and runs
-whole simulations, so the results are the same bit for bit as with
+whole simulations. What the candidates of a batch share is made once: a forward with
+``shared_state(requests) -> picklable`` (rank 0's; e.g. the incumbent's saved states the
+candidates restart from) makes it on rank 0 for the whole batch, and each rank's part of it goes
+with the rank's share to its forward's ``receive_shared_state`` (it must give the bits the rank
+would have made). So the results are the same bit for bit as with
 :class:`~inverse.evaluator.SerialEvaluator` on the same forward, provided a candidate's result
 does not depend on the batch it runs in (true of ``problem.forward.CatenaryForward``).
 
@@ -45,7 +49,7 @@ __all__ = [
     "shutdown_workers",
 ]
 
-# rank 0 -> worker: ("init", id, factory) | ("batch", id, items) | ("stop",)
+# rank 0 -> worker: ("init", id, factory) | ("batch", id, items, shared) | ("stop",)
 TAG_TASK = 7101
 # worker -> rank 0: ("ready", id, rank, error) | ("result" or "error", id, j, rank, payload)
 TAG_REPLY = 7102
@@ -155,13 +159,21 @@ def serve_forever(comm, idle_interval: float = 0.01) -> int:
             continue
         if kind != "batch":
             raise RuntimeError(f"rank {rank}: unknown message {kind!r} from rank 0")
-        _, batch_id, items = msg
+        _, batch_id, items, shared = msg
         sends = []
-        if forward is not None:  # the rank's whole share in one call (the forward may batch it)
+        share_error = None
+        if forward is not None and shared is not None:
+            try:
+                forward.receive_shared_state(shared)
+            except Exception as e:  # noqa: BLE001 - reported to rank 0
+                share_error = "receiving the batch's shared state failed:\n" + _error_text(e)
+        if forward is not None and share_error is None:  # the share in one call (may batch)
             results = evaluate_share(forward, [req for _j, req in items])
         for i, (j, _req) in enumerate(items):
             if forward is None:
                 reply = ("error", batch_id, j, rank, build_error or "no forward (no 'init' seen)")
+            elif share_error is not None:
+                reply = ("error", batch_id, j, rank, share_error)
             elif isinstance(results[i], Exception):
                 reply = ("error", batch_id, j, rank, _error_text(results[i]))
             else:
@@ -218,6 +230,7 @@ class MPIEvaluator:
         self.root_computes = root_computes or self.size == 1
         self.n_simulations = 0
         self.rank_simulations = [0] * self.size
+        self.t_shared = 0.0  # s rank 0 spent making and sending what the ranks share
         self._forward: ForwardFunction | None = None
         # random 48-bit id: a 'ready' left over from an earlier pool (on this communicator, or
         # on a freed one whose context MPI reuses) never counts for this one
@@ -295,11 +308,19 @@ class MPIEvaluator:
         deadline = None if self.timeout is None else t_start + self.timeout
         ranks = self._ranks()
         owner = [ranks[j % len(ranks)] for j in range(n)]
+        share_of = getattr(self._forward, "shared_state", None)
+        t0 = time.perf_counter()
+        if share_of is not None and len(ranks) > 1:
+            share_of(requests)  # made once here for the whole batch (e.g. incumbent states)
+        self.t_shared += time.perf_counter() - t0
         for r in ranks:
             if r != 0:
                 items = [(j, requests[j]) for j in range(n) if owner[j] == r]
                 if items:
-                    self.comm.send(("batch", bid, items), dest=r, tag=TAG_TASK)
+                    t0 = time.perf_counter()
+                    shared = share_of([req for _j, req in items]) if share_of else None
+                    self.comm.send(("batch", bid, items, shared), dest=r, tag=TAG_TASK)
+                    self.t_shared += time.perf_counter() - t0
         out: list[ForwardResult | None] = [None] * n
         failures: list[tuple[int, int, str]] = []
         mine = [j for j in range(n) if owner[j] == 0]

@@ -6,8 +6,10 @@ once, for the as-designed catenary, and serves every candidate geometry (geometr
 dynamics through the static state only, see DESIGN.md).
 
 Causality restart: a request with ``restart_x`` and the incumbent it modifies restarts the
-dynamics from the incumbent's state saved at ``restart_x``; the incumbent's run up to there is
-made once (per process) and cached, and the candidates of a subproblem, which only change
+dynamics from the incumbent's state saved at ``restart_x``; one run of the incumbent saves its
+states at every restart position a batch needs (``problem.restart_states``; on MPI ranks, made
+once on rank 0 and sent with each rank's share: :meth:`CatenaryForward.shared_state`), and the
+candidates of a subproblem, which only change
 parameters ahead of ``restart_x``, restart from it, the pantograph carried over to the
 candidate's static wire height (``fem.dynamics.follow_static_change``). The candidate's effect
 on the force before ``restart_x`` is neglected: that is the approximation of the paper's
@@ -36,6 +38,7 @@ from fem.static import StaticState
 from fem.time_grid import time_grid
 from inverse.evaluator import EvalRequest, ForwardResult
 from inverse.layout import ParameterLayout
+from problem.restart_states import RestartBase, RestartStore, history_of
 from problem.setup import ForwardSetup, init_petsc, shared_setup
 from problem.spec import ForwardSpec
 
@@ -86,7 +89,8 @@ class CatenaryForward:
         self.base = full.zeros() if base_theta is None else np.asarray(base_theta, float)
         self.restart = restart
         self.comm = MPI.COMM_SELF if comm is None else comm
-        self._cache: OrderedDict[bytes, xr.Dataset] = OrderedDict()
+        self._restarts = RestartStore()
+        self.n_incumbent_runs = 0  # runs of an incumbent made here to save restart states
         self._incumbent_static: OrderedDict[bytes, StaticState] = OrderedDict()
         self._cache_size = cache_size
         self.survey_points = [tuple(p) for p in survey_points]
@@ -192,23 +196,15 @@ class CatenaryForward:
         the global deviations ``g`` (1; the incumbent's: ``incumbent_g``).
 
         With ``restart_x`` and the incumbent the candidate modifies, the run restarts from the
-        incumbent's state saved at ``restart_x`` (computed once per incumbent and cached, on
-        every process that needs it), so the result is the same whichever process runs it.
-        ``x_end`` (m): the candidate's run stops there. The incumbent's run saved for restarts
-        stops :data:`BASE_TAIL_M` past ``restart_x``: only its samples before the restart and
-        its state are used.
+        incumbent's state saved at ``restart_x`` (kept per incumbent, made here if no batch
+        prepared or received it: the same bits wherever it is made), so the result is the same
+        whichever process runs it. ``x_end`` (m): the candidate's run stops there. Only the
+        incumbent's samples before the restart and its state are used.
         """
         from fem.dynamics import simulate
-        from fem.run_settings import RunSettings
 
         s = self.setup
-        settings = RunSettings(
-            speed_kmh=None if speed_kmh is None else float(speed_kmh),
-            speed_profile=self.speed_profile if speed_kmh is None else None,
-            n_modes=s.n_modes,
-            x_end=x_end,
-            float32_rows=not float64,  # float64: the exact modal algebra (GN's Jacobian columns)
-        )
+        settings = self._settings(speed_kmh, float64, x_end)
         x_start = time_grid(s.case).x_start
         static = self.static_state(theta_full) if static is None else static
         model = self.model_for(g)
@@ -220,10 +216,23 @@ class CatenaryForward:
             or not _same_globals(g, incumbent_g)
         ):
             return simulate(model, static, s.basis, settings, basis_static=s.nominal)
-        base = self._incumbent_run(incumbent_full, restart_x, float64, speed_kmh, settings, g)
+        base = self._incumbent_run(incumbent_full, restart_x, float64, speed_kmh, g)
         self.n_restarts += 1
-        return simulate(model, static, s.basis, settings, state=base, history=base,
+        return simulate(model, static, s.basis, settings, state=base.state, history=base.history,
                         basis_static=s.nominal)  # fmt: skip
+
+    def _settings(self, speed_kmh, float64: bool, x_end: float | None):
+        """The run settings of a candidate at ``speed_kmh`` (None: the case speed, with the
+        forward's speed profile); float64: the exact modal algebra (GN's Jacobian columns)."""
+        from fem.run_settings import RunSettings
+
+        return RunSettings(
+            speed_kmh=None if speed_kmh is None else float(speed_kmh),
+            speed_profile=self.speed_profile if speed_kmh is None else None,
+            n_modes=self.setup.n_modes,
+            x_end=x_end,
+            float32_rows=not float64,
+        )
 
     def _incumbent_run(
         self,
@@ -231,30 +240,89 @@ class CatenaryForward:
         restart_x: float,
         float64: bool,
         speed_kmh,
-        settings,
         g: np.ndarray | None = None,
-    ) -> xr.Dataset:
-        """The incumbent's run to :data:`BASE_TAIL_M` past ``restart_x`` with its state saved
-        there (made once per incumbent, restart and speed, and cached; ``settings``: the
-        candidate's, whose ``x_end`` it replaces)."""
-        from dataclasses import replace
+    ) -> RestartBase:
+        """The incumbent's state saved at ``restart_x`` and its samples before it (kept per
+        incumbent, restart, precision and speed; made here if no batch prepared it)."""
+        key = self._key(incumbent_full, restart_x, float64, speed_kmh, g)
+        base = self._restarts.get(key)
+        if base is None:
+            self._save_incumbent(incumbent_full, [restart_x], float64, speed_kmh, g)
+            base = self._restarts.get(key)
+        return base
 
-        from fem.dynamics import simulate
+    def _save_incumbent(
+        self, incumbent_full: np.ndarray, positions: list[float], float64: bool, speed_kmh, g
+    ) -> None:
+        """One run of the incumbent from the contact start to :data:`BASE_TAIL_M` past the last
+        of ``positions`` (m), its state saved at each: the restart bases of all of them."""
+        from fem.dynamics import simulate_saving
 
         s = self.setup
-        key = self._key(incumbent_full, restart_x, float64, speed_kmh, g)
-        base = self._cache.get(key)
-        if base is None:  # the incumbent's run up to just past the restart: its history
-            inc_static = self.static_state(incumbent_full)  # from the design
-            tail = restart_x + BASE_TAIL_M
-            own = replace(settings, x_end=tail if tail < self.x_grid[-1] else None)
-            base = simulate(self.model_for(g), inc_static, s.basis, own, save_state_at=restart_x,
-                            basis_static=s.nominal)  # fmt: skip
-            self._cache[key] = base
-            while len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
-        self._cache.move_to_end(key)
-        return base
+        positions = sorted(set(float(x) for x in positions))
+        tail = positions[-1] + BASE_TAIL_M
+        settings = self._settings(speed_kmh, float64, tail if tail < self.x_grid[-1] else None)
+        inc_static = self.static_state(incumbent_full)  # from the design
+        run, states = simulate_saving(self.model_for(g), inc_static, s.basis, settings,
+                                      save_at=positions, basis_static=s.nominal)  # fmt: skip
+        self.n_incumbent_runs += 1
+        hist = history_of(run)
+        for x, st in zip(positions, states, strict=True):
+            self._restarts.put(self._key(incumbent_full, x, float64, speed_kmh, g),
+                               RestartBase(st, hist))  # fmt: skip
+
+    def _restart_needs(self, req: EvalRequest) -> list[tuple]:
+        """``(key, incumbent_full, restart_x, float64, speed_kmh, g)`` of each incumbent state
+        the request restarts from (one per speed; none for a run from the contact start)."""
+        if self.batchable(req):
+            f64 = True
+        elif (
+            not self.restart
+            or getattr(req, "static_only", False)
+            or req.restart_x is None
+            or req.incumbent is None
+            or req.restart_x <= time_grid(self.setup.case).x_start + 1.0
+            or not _same_globals(self.globals_of(req.theta), self.globals_of(req.incumbent))
+        ):
+            return []
+        else:
+            f64 = bool(getattr(req, "jacobian", False))
+        inc, g = self.full_theta(req.incumbent), self.globals_of(req.incumbent)
+        case_kmh = self.setup.case.simulation.speed_kmh
+        out = []
+        for v in self.speeds_kmh:
+            sp = None if force_key(v, case_kmh) == "force" else v
+            x = float(req.restart_x)
+            out.append((self._key(inc, x, f64, sp, g), inc, x, f64, sp, g))
+        return out
+
+    def prepare_restarts(self, requests: list[EvalRequest]) -> list[bytes]:
+        """Make the incumbent states the requests restart from that are not kept yet: one run
+        per incumbent, speed and precision for all its restart positions. Returns their keys."""
+        needs = {n[0]: n for req in requests for n in self._restart_needs(req)}
+        self._restarts.reserve(len(needs))
+        runs: dict[bytes, list] = {}
+        for key, inc, x, f64, sp, g in needs.values():
+            if key in self._restarts:
+                continue
+            rk = self._key(inc, 0.0, f64, sp, g)
+            runs.setdefault(rk, [inc, [], f64, sp, g])[1].append(x)
+        for inc, xs, f64, sp, g in runs.values():
+            self._save_incumbent(inc, xs, f64, sp, g)
+        return list(needs)
+
+    def shared_state(self, requests: list[EvalRequest]) -> dict[bytes, RestartBase]:
+        """What the evaluation of ``requests`` shares with other processes: the incumbent
+        states they restart from (made here once if not kept), to hand to
+        :meth:`receive_shared_state` of the process that evaluates them."""
+        keys = self.prepare_restarts(list(requests))
+        return self._restarts.share(keys)
+
+    def receive_shared_state(self, shared: dict[bytes, RestartBase]) -> None:
+        """Keep the incumbent states another process made (:meth:`shared_state`)."""
+        self._restarts.reserve(len(shared))
+        for key, base in shared.items():
+            self._restarts.put(key, base)
 
     def batchable(self, req: EvalRequest) -> bool:
         """A Jacobian column restarted from its incumbent: it runs in the batched time loop
@@ -275,6 +343,7 @@ class CatenaryForward:
         solves one after the other (as :meth:`static_state`), their dynamics in one batched
         time loop per speed (``fem.dynamics.simulate_batch``; each column equals its own run
         to 1e-9 N, and its bits do not depend on the batch). Other requests run one by one."""
+        self.prepare_restarts(requests)  # all restart positions of an incumbent in one run
         out: list[ForwardResult | None] = [None] * len(requests)
         groups: dict[bytes, list[int]] = {}
         for j, req in enumerate(requests):
@@ -293,7 +362,6 @@ class CatenaryForward:
     def _columns(self, reqs: list[EvalRequest]) -> list[ForwardResult]:
         """Jacobian columns sharing incumbent, restart and stop: one batched loop per speed."""
         from fem.dynamics import simulate_batch
-        from fem.run_settings import RunSettings
 
         t0 = time.perf_counter()
         s = self.setup
@@ -313,13 +381,12 @@ class CatenaryForward:
         sim_wall = 0.0
         for v in self.speeds_kmh:
             at_case = force_key(v, case_kmh) == "force"
-            settings = RunSettings(speed_kmh=None if at_case else float(v), n_modes=s.n_modes,
-                                   speed_profile=self.speed_profile if at_case else None,
-                                   x_end=x_end, float32_rows=False)  # fmt: skip
-            base = self._incumbent_run(inc, reqs[0].restart_x, True, None if at_case else v,
-                                       settings, g)  # fmt: skip
-            runs = simulate_batch(self.model_for(g), statics, s.basis, settings, state=base,
-                                  history=base, basis_static=s.nominal)  # fmt: skip
+            sp = None if at_case else v
+            settings = self._settings(sp, True, x_end)
+            base = self._incumbent_run(inc, reqs[0].restart_x, True, sp, g)
+            runs = simulate_batch(self.model_for(g), statics, s.basis, settings,
+                                  state=base.state, history=base.history,
+                                  basis_static=s.nominal)  # fmt: skip
             self.n_simulations += len(reqs)
             self.n_restarts += len(reqs)
             sim_wall += sum(float(ds.attrs.get("wall_time_s", 0.0)) for ds in runs)

@@ -24,7 +24,8 @@ n - 1 sends of the states, one after the other + the slowest rank's columns; a r
 one restart point run as one batched loop, K of them cost ``K c(K)``, ``c(K) = a + b / K`` fitted
 per point to the measured batch and (``--alone``) to the same columns as batches of one.
 Ownership round-robin (as ``MPIEvaluator``) and blocked (contiguous runs of columns).
-``--max-columns K`` measures K columns spread over the spans and projects the costs to all m.
+``--max-columns K`` measures K columns spread over the spans, ``--per-span K`` the first K of
+each span (K at every restart point); the costs are projected to all m columns.
 """
 
 from __future__ import annotations
@@ -101,6 +102,9 @@ def child(args) -> None:
     free = np.arange(m_all)
     if args.max_columns and args.max_columns < m_all:
         free = np.unique(np.linspace(0, m_all - 1, args.max_columns).round().astype(int))
+    if args.per_span:  # the first K columns of each span: K columns at each restart point
+        free = np.concatenate([np.flatnonzero(par.span == s)[: args.per_span]
+                               for s in np.unique(par.span)])  # fmt: skip
     cfg = GNConfig.from_dict(FE_JACOBIAN)
     timed = _TimedEvaluator(ev)
     t0 = time.perf_counter()
@@ -125,7 +129,7 @@ def child(args) -> None:
         x_at = par.x[par.span == span[i]].min()
         pos_of[i] = float(x_at - cfg.column_margin)
     inc_once, share_bytes, t_msg = _shared_costs(ev, reqs, list(pos_of.values()), comm)
-    print("RESULT " + json.dumps({
+    Path(args.result).write_text(json.dumps({
         "ranks": comm.size, "columns": int(n_cols), "m_all": int(m_all),
         "t_batch": t_batch, "t_jacobian_at": t_jac, "t_full_run": t_full_run, "t_full": t_full,
         "t_warm": t_warm, "t_la": t_la, "t_rank0_other": t_jac - t_full_run - t_batch,
@@ -134,7 +138,7 @@ def child(args) -> None:
         "x_start": float(setup.case.mast_x[setup.case.simulation.contact_start_mast - 1]),
         "per_rank": list(ev.rank_simulations), "t_shared_batch": t_shared_batch,
         "t_inc_once": inc_once, "share_bytes": share_bytes, "t_msg": t_msg,
-    }), flush=True)  # fmt: skip
+    }))  # fmt: skip
 
 
 def _shared_costs(ev, reqs, all_x, comm) -> tuple[float, int, float]:
@@ -221,6 +225,36 @@ def projected(model, restart_x, n, t_fixed, t_msg, blocked=False):
     return t_fixed + (n - 1) * t_msg + batch, batch
 
 
+def projected_windows(model, restart_x, n, t_inc, x_start, t_serial, t_msg):
+    """Concurrent windows on ``n`` ranks (s): one window per restart point (its columns), each
+    an own Gauss-Newton iteration on ``n // W`` ranks: its serial part (the trial step's full
+    run + linear algebra), the incumbent's run to its restart point (``t_inc`` scaled by the
+    distance from the contact start to the point over that to the last point), the sends, and
+    its slowest rank's columns (all at one point: K = ceil(k / q) per rank). Returns (iteration
+    on n ranks, the same W iterations one after the other on one rank), or None if n < W."""
+    counts: dict = {}
+    for x in restart_x:
+        counts[x] = counts.get(x, 0) + 1
+    w = len(counts)
+    if n < w:
+        return None
+    q = n // w
+    mean = tuple(statistics.mean(v[i] for v in model.values()) for i in (0, 1))
+    last = max((x for x in counts if x is not None), default=x_start)
+
+    def inc(x):
+        return 0.0 if x is None or last <= x_start else t_inc * (x - x_start) / (last - x_start)
+
+    def cols(x, k, ranks):
+        a, b = model.get(x, mean)
+        kk = math.ceil(k / ranks)
+        return kk * a + b
+
+    par = max(t_serial + inc(x) + (q - 1) * t_msg + cols(x, k, q) for x, k in counts.items())
+    one = sum(t_serial + inc(x) + cols(x, k, 1) for x, k in counts.items())
+    return par, one
+
+
 def project_costs(base: dict, ranks, t_msg: float | None = None) -> None:
     """Print the projection from measured costs (:func:`column_costs`, :func:`projected`)."""
     model = column_costs(base)
@@ -247,6 +281,15 @@ def project_costs(base: dict, ranks, t_msg: float | None = None) -> None:
         cols = math.ceil(base["m_all"] / n)
         print(f"{n:5d}  {t:12.2f}  {b:8.2f}  {t1 / (n * t):22.2f}  {cols:16d}  | "
               f"{tb:31.2f}  {t1 / (n * tb):10.2f}")  # fmt: skip
+    n_w = len(set(xs))
+    print(f"concurrent windows ({n_w}: one per restart point, each its own iteration with its "
+          "serial part and its incumbent's run, on ranks // windows ranks; efficiency against "
+          "the same windows one after the other on one rank):")  # fmt: skip
+    for n in ranks:
+        pw = projected_windows(model, xs, n, t_inc, base["x_start"], t_serial,
+                               t_msg if n > 1 else 0.0)  # fmt: skip
+        if pw is not None:
+            print(f"{n:5d}  iteration {pw[0]:.2f} s  efficiency {pw[1] / (n * pw[0]):.2f}")
 
 
 def costs_of_ident(path: str) -> dict:
@@ -293,9 +336,13 @@ def main(argv=None) -> int:
     p.add_argument("--spans", default="3:4", help="FIRST:LAST spans whose parameters are columns")
     p.add_argument("--n-modes", type=int, default=None)
     p.add_argument("--f-max", type=float, default=None, help="Hz (default 20 without --n-modes)")
+    p.add_argument("--default-basis", action="store_true",
+                   help="the identification default basis (no --n-modes, no --f-max)")  # fmt: skip
     p.add_argument("--cache-dir", default=None)
     p.add_argument("--ranks", type=int, nargs="+", default=[1, 2])
     p.add_argument("--max-columns", type=int, default=None, help="measure K columns, project m")
+    p.add_argument("--per-span", type=int, default=None,
+                   help="measure the first K columns of each span, project m")  # fmt: skip
     p.add_argument("--alone", action="store_true",
                    help="on 1 rank also time each column as a batch of one (c(K) fit)")  # fmt: skip
     p.add_argument("--project", type=int, nargs="+", default=[16, 64])
@@ -305,13 +352,16 @@ def main(argv=None) -> int:
         default=None,
         help="project from the Jacobian batch of a `catenary identifiability` ident.nc",
     )
+    p.add_argument("--results-dir", default=None, help="where each R's measured costs are kept")
+    p.add_argument("--reuse", action="store_true", help="project from kept costs, no new run")
+    p.add_argument("--result", default=None, help=argparse.SUPPRESS)
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.from_ident:
         print(f"measured batch of {args.from_ident} (column wall times as each rank saw them)")
         project_costs(costs_of_ident(args.from_ident), sorted({1, 2, *args.project}))
         return 0
-    if args.f_max is None and args.n_modes is None:
+    if args.f_max is None and args.n_modes is None and not args.default_basis:
         args.f_max = 20.0
     if args.child:
         child(args)
@@ -322,19 +372,29 @@ def main(argv=None) -> int:
         cmd = ["mpirun", "-n", str(r), "--oversubscribe", sys.executable]
         cmd += ["-m", "benchmarks.jacobian_scaling", "--child"]
         cmd += ["--case", args.case, "--spans", args.spans]
-        cmd += ["--n-modes", str(args.n_modes)] if args.n_modes else ["--f-max", str(args.f_max)]
+        if args.n_modes:
+            cmd += ["--n-modes", str(args.n_modes)]
+        elif args.f_max is not None:
+            cmd += ["--f-max", str(args.f_max)]
+        else:
+            cmd += ["--default-basis"]
         if args.cache_dir:
             cmd += ["--cache-dir", args.cache_dir]
         if args.max_columns:
             cmd += ["--max-columns", str(args.max_columns)]
+        if args.per_span:
+            cmd += ["--per-span", str(args.per_span)]
         if args.alone:
             cmd += ["--alone"]
-        out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
-        line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]
-        if out.returncode or not line:
-            print(out.stdout + out.stderr)
-            return 1
-        rows.append(json.JSONDecoder().raw_decode(line[0][7:])[0])
+        result = Path(args.results_dir or ".") / f"jacobian_scaling_{r}.json"
+        if not (args.reuse and result.exists()):
+            result.unlink(missing_ok=True)
+            out = subprocess.run(cmd + ["--result", str(result.resolve())], capture_output=True,
+                                 text=True, env=env, cwd=ROOT)  # fmt: skip
+            if out.returncode or not result.exists():
+                print(out.stdout + out.stderr)
+                return 1
+        rows.append(json.loads(result.read_text()))
     one = next((x for x in rows if x["ranks"] == 1), None)
     x = rows[-1]
     print(f"case {args.case}, spans {args.spans}, {x['m_all']} parameters "

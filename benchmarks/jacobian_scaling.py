@@ -23,7 +23,9 @@ part (the trial step's full run, the step's linear algebra, prediction and white
 n - 1 sends of the states, one after the other + the slowest rank's columns; a rank's columns at
 one restart point run as one batched loop, K of them cost ``K c(K)``, ``c(K) = a + b / K`` fitted
 per point to the measured batch and (``--alone``) to the same columns as batches of one.
-Ownership round-robin (as ``MPIEvaluator``) and blocked (contiguous runs of columns).
+Ownership as ``MPIEvaluator`` deals a ``CatenaryForward``'s batch (``inverse.share_plan``: a
+restart point's columns in chunks on few ranks, the ranks' cost hints balanced), round-robin
+(as before the plan) and blocked (contiguous runs of columns).
 ``--max-columns K`` measures K columns spread over the spans, ``--per-span K`` the first K of
 each span (K at every restart point); the costs are projected to all m columns.
 """
@@ -71,6 +73,7 @@ def child(args) -> None:
     from inverse.mpi_evaluator import MPIEvaluator, serve_forever
     from inverse.posterior import laplace_covariance
     from inverse.residuals import ObservationSet
+    from inverse.share_plan import plan_shares, round_robin
     from problem.identifiability import FE_JACOBIAN, _records, build_identifiability
     from problem.runs import parse_range
     from problem.setup import build_setup, init_petsc
@@ -89,7 +92,7 @@ def child(args) -> None:
     ident = build_identifiability(spec, setup.layout_full.zeros(), [f"force@{v:g}"],
                                   spans=parse_range(args.spans))  # fmt: skip
     par = ident.parameters
-    ev = MPIEvaluator(comm, ident.factory)
+    ev = MPIEvaluator(comm, ident.factory, ownership=args.ownership)
     theta = ident.theta.copy()
     t0 = time.perf_counter()
     warm = ev.map([EvalRequest(theta)] * comm.size)  # every rank: numba, basis rows
@@ -128,6 +131,11 @@ def child(args) -> None:
     for i in range(m_all):
         x_at = par.x[par.span == span[i]].min()
         pos_of[i] = float(x_at - cfg.column_margin)
+    col_hint = [ev._forward.cost_hint(q)[1] for q in reqs]
+    col_owner = round_robin(len(reqs), comm.size)
+    if args.ownership == "planned":
+        col_owner = plan_shares([ev._forward.cost_hint(q) for q in reqs], comm.size)
+    x_end = float(ev._forward.x_grid[-1])
     inc_once, share_bytes, t_msg = _shared_costs(ev, reqs, list(pos_of.values()), comm)
     Path(args.result).write_text(json.dumps({
         "ranks": comm.size, "columns": int(n_cols), "m_all": int(m_all),
@@ -138,6 +146,7 @@ def child(args) -> None:
         "x_start": float(setup.case.mast_x[setup.case.simulation.contact_start_mast - 1]),
         "per_rank": list(ev.rank_simulations), "t_shared_batch": t_shared_batch,
         "t_inc_once": inc_once, "share_bytes": share_bytes, "t_msg": t_msg,
+        "col_hint": col_hint, "x_end": x_end, "col_owner": col_owner,
     }))  # fmt: skip
 
 
@@ -203,17 +212,27 @@ def column_costs(base: dict) -> dict:
     return out
 
 
-def projected(model, restart_x, n, t_fixed, t_msg, blocked=False):
+def owners(restart_x, n, how: str, hint=None) -> list[int]:
+    """Rank of each column: ``round-robin`` (j % n), ``blocked`` (rank r takes the r-th
+    contiguous run of columns, in track order) or ``planned`` (``inverse.share_plan``, as
+    ``MPIEvaluator`` deals a ``CatenaryForward``'s batch: ``hint(x)`` = its cost hint, m)."""
+    from inverse.share_plan import plan_shares, round_robin
+
+    m = len(restart_x)
+    if how == "blocked":
+        return [(j * n) // m for j in range(m)]
+    if how == "planned":
+        return plan_shares([(x, hint(x)) for x in restart_x], n)
+    return round_robin(m, n)
+
+
+def projected(model, restart_x, n, t_fixed, t_msg, how="round-robin", hint=None):
     """Iteration time on ``n`` ranks (s): the incumbent's one run for all restart points and
     the serial part (``t_fixed``), rank 0's sends of the states (``n - 1`` messages of
     ``t_msg`` s, one after the other), then the slowest rank's columns: per restart position
-    its K columns there cost ``K c(K)`` (one batched loop). Ownership round-robin (as
-    ``MPIEvaluator``), or ``blocked``: rank r takes the r-th contiguous run of columns (the
-    columns are in track order, so a rank's columns share restart points)."""
-    m = len(restart_x)
+    its K columns there cost ``K c(K)`` (one batched loop); ownership :func:`owners`."""
     groups = [dict() for _ in range(n)]
-    for j, x in enumerate(restart_x):
-        r = (j * n) // m if blocked else j % n
+    for x, r in zip(restart_x, owners(restart_x, n, how, hint), strict=True):
         groups[r][x] = groups[r].get(x, 0) + 1
     mean = tuple(statistics.mean(v[i] for v in model.values()) for i in (0, 1))
 
@@ -273,14 +292,24 @@ def project_costs(base: dict, ranks, t_msg: float | None = None) -> None:
         f"{t_serial:.2f} s per iteration (the trial step's full run + linear algebra + rest); "
         f"a column in a group of K at its restart point costs c(K) s: {fit}"
     )
-    print("ranks  iteration(s)  batch(s)  efficiency (iteration)  columns per rank"
-          "  | blocked ownership: iteration(s)  efficiency")  # fmt: skip
+    hints: dict = {}
+    for x, h in zip(base["col_restart_x"], base.get("col_hint") or [], strict=False):
+        hints.setdefault(x, []).append(h)
+    x_end = float(base.get("x_end", max(x for x in xs if x is not None) + 1.0))
+
+    def hint(x):  # m: the forward's cost hint of a column restarted at x
+        if x in hints:
+            return statistics.median(hints[x])
+        return x_end - (base["x_start"] if x is None else x)
+
+    print("ranks  columns per rank  iteration (s) and efficiency: planned (MPIEvaluator with "
+          "the forward's cost hints) | round-robin | blocked")  # fmt: skip
     for n in ranks:
-        t, b = projected(model, xs, n, t_fixed, t_msg if n > 1 else 0.0)
-        tb, _ = projected(model, xs, n, t_fixed, t_msg if n > 1 else 0.0, blocked=True)
+        msg = t_msg if n > 1 else 0.0
+        row = [projected(model, xs, n, t_fixed, msg, how, hint)[0]
+               for how in ("planned", "round-robin", "blocked")]  # fmt: skip
         cols = math.ceil(base["m_all"] / n)
-        print(f"{n:5d}  {t:12.2f}  {b:8.2f}  {t1 / (n * t):22.2f}  {cols:16d}  | "
-              f"{tb:31.2f}  {t1 / (n * tb):10.2f}")  # fmt: skip
+        print(f"{n:5d}  {cols:16d}  " + " | ".join(f"{t:8.2f} {t1 / (n * t):5.2f}" for t in row))
     n_w = len(set(xs))
     print(f"concurrent windows ({n_w}: one per restart point, each its own iteration with its "
           "serial part and its incumbent's run, on ranks // windows ranks; efficiency against "
@@ -343,6 +372,8 @@ def main(argv=None) -> int:
     p.add_argument("--max-columns", type=int, default=None, help="measure K columns, project m")
     p.add_argument("--per-span", type=int, default=None,
                    help="measure the first K columns of each span, project m")  # fmt: skip
+    p.add_argument("--ownership", default="round-robin", choices=["round-robin", "planned"],
+                   help="how MPIEvaluator deals the measured batch")  # fmt: skip
     p.add_argument("--alone", action="store_true",
                    help="on 1 rank also time each column as a batch of one (c(K) fit)")  # fmt: skip
     p.add_argument("--project", type=int, nargs="+", default=[16, 64])
@@ -386,6 +417,7 @@ def main(argv=None) -> int:
             cmd += ["--per-span", str(args.per_span)]
         if args.alone:
             cmd += ["--alone"]
+        cmd += ["--ownership", args.ownership]
         result = Path(args.results_dir or ".") / f"jacobian_scaling_{r}.json"
         if not (args.reuse and result.exists()):
             result.unlink(missing_ok=True)
@@ -407,12 +439,14 @@ def main(argv=None) -> int:
         print(f"{x['ranks']:5d}  {x['t_batch']:8.2f}  {su:8.2f}  {su / x['ranks']:10.2f}  "
               f"{mean:14.3f}  {x['t_full_run']:11.3f}  {x['t_rank0_other'] + x['t_la']:15.3f}"
               f"  {x['per_rank']}")  # fmt: skip
-    print("where the time went (busy = the summed wall time of a rank's columns, owner j % ranks):")
+    print("where the time went (busy = the summed wall time of a rank's columns):")
     print("ranks  busy per rank(s)  balance (mean/max busy)  MPI overhead (batch - max busy, s)"
           "  column slowdown vs 1 rank (contention)")  # fmt: skip
     for x in rows:
         n = x["ranks"]
-        busy = [sum(c for j, c in enumerate(x["col_cost"]) if j % n == r) for r in range(n)]
+        own = x.get("col_owner") or [j % n for j in range(len(x["col_cost"]))]
+        busy = [sum(c for c, o in zip(x["col_cost"], own, strict=True) if o == r)
+                for r in range(n)]  # fmt: skip
         slow = (sum(x["col_cost"]) / sum(one["col_cost"])) if one else float("nan")
         print(f"{n:5d}  {' '.join(f'{b:.2f}' for b in busy):>16}  "
               f"{statistics.mean(busy) / max(busy):23.2f}  {x['t_batch'] - max(busy):34.3f}"

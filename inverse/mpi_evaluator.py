@@ -5,7 +5,9 @@ Rank 0 drives (it runs the optimiser and calls :meth:`MPIEvaluator.map`); every 
 :class:`ForwardFactory` (``"module:function"`` + keyword arguments: the rank loads the case,
 static model and modal basis once and keeps them) and evaluates the candidates it is sent.
 Candidate ``j`` of a batch runs on rank ``j % size`` (rank 0 included unless
-``root_computes=False``); each rank gets its share in one call
+``root_computes=False``), or, with ``ownership="planned"`` and a forward that gives
+``cost_hint(request) -> (group, cost)``, where :func:`~inverse.share_plan.plan_shares` puts it
+(a group's requests together, the ranks' costs balanced); each rank gets its share in one call
 (:func:`~inverse.evaluator.evaluate_share`: the forward's ``batch`` when it has one) and runs
 whole simulations. What the candidates of a batch share is made once: a forward with
 ``shared_state(requests) -> picklable`` (rank 0's; e.g. the incumbent's saved states the
@@ -39,6 +41,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 from inverse.evaluator import EvalRequest, ForwardFunction, ForwardResult, evaluate_share
+from inverse.share_plan import plan_shares
 
 __all__ = [
     "BatchError",
@@ -203,6 +206,9 @@ class MPIEvaluator:
     root_computes : rank 0 also evaluates its share (``j % size == 0``); if False only ranks
         1.. do (rank 0 then stays responsive to timeouts).
     poll_interval : s between checks for answers (upper bound of an adaptive back-off).
+    ownership : ``"round-robin"`` (request j on rank j % size) or ``"planned"``
+        (:func:`~inverse.share_plan.plan_shares` on rank 0's forward's ``cost_hint``: one
+        contiguous, cost-balanced run of requests per rank; round-robin without a hint).
     unresponsive : the caller's set of ranks that missed a deadline (still busy or dead),
         updated in place; pass the same set to every pool on ``comm`` so that a rank that hung
         in one pool is known to the next and to the entry point that must abort the job.
@@ -218,7 +224,11 @@ class MPIEvaluator:
         root_computes: bool = True,
         poll_interval: float = 0.005,
         unresponsive: set[int] | None = None,
+        ownership: str = "round-robin",
     ):
+        if ownership not in ("round-robin", "planned"):
+            raise ValueError(f"ownership: 'round-robin' or 'planned', got {ownership!r}")
+        self.ownership = ownership
         if comm.Get_rank() != 0:
             raise RuntimeError("MPIEvaluator lives on rank 0; other ranks call serve_forever(comm)")
         self.comm = comm
@@ -307,7 +317,11 @@ class MPIEvaluator:
         t_start = time.monotonic()
         deadline = None if self.timeout is None else t_start + self.timeout
         ranks = self._ranks()
-        owner = [ranks[j % len(ranks)] for j in range(n)]
+        hint = getattr(self._forward, "cost_hint", None) if self.ownership == "planned" else None
+        if hint is not None and len(ranks) > 1:  # whole groups on a rank, cost-balanced
+            owner = [ranks[i] for i in plan_shares([hint(q) for q in requests], len(ranks))]
+        else:
+            owner = [ranks[j % len(ranks)] for j in range(n)]
         share_of = getattr(self._forward, "shared_state", None)
         t0 = time.perf_counter()
         if share_of is not None and len(ranks) > 1:

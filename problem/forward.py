@@ -38,7 +38,7 @@ from fem.static import StaticState
 from fem.time_grid import time_grid
 from inverse.evaluator import EvalRequest, ForwardResult
 from inverse.layout import ParameterLayout
-from problem.restart_states import RestartBase, RestartStore, history_of
+from problem.restart_states import RestartBase, RestartStore, history_of, restart_key
 from problem.setup import ForwardSetup, init_petsc, shared_setup
 from problem.spec import ForwardSpec
 
@@ -89,7 +89,7 @@ class CatenaryForward:
         self.base = full.zeros() if base_theta is None else np.asarray(base_theta, float)
         self.restart = restart
         self.comm = MPI.COMM_SELF if comm is None else comm
-        self._restarts = RestartStore()
+        self._restarts = RestartStore(cache_size)
         self.n_incumbent_runs = 0  # runs of an incumbent made here to save restart states
         self._incumbent_static: OrderedDict[bytes, StaticState] = OrderedDict()
         self._cache_size = cache_size
@@ -303,7 +303,7 @@ class CatenaryForward:
         self._restarts.reserve(len(needs))
         runs: dict[bytes, list] = {}
         for key, inc, x, f64, sp, g in needs.values():
-            if key in self._restarts:
+            if self._restarts.get(key) is not None:  # kept (and now the most recent)
                 continue
             rk = self._key(inc, 0.0, f64, sp, g)
             runs.setdefault(rk, [inc, [], f64, sp, g])[1].append(x)
@@ -337,6 +337,26 @@ class CatenaryForward:
             and _same_globals(self.globals_of(req.theta), self.globals_of(req.incumbent))
         )
 
+    def cost_hint(self, req: EvalRequest) -> tuple[bytes | None, float]:
+        """``(group, cost)`` of a request for sharing a batch among ranks
+        (``inverse.share_plan``): the Jacobian columns of one incumbent, restart point and stop
+        point form a group (one batched loop in :meth:`batch`), other requests none; the cost
+        is the distance simulated over all speeds (m; a static solve: 1 m)."""
+        if getattr(req, "static_only", False):
+            return None, 1.0
+        x0, x1 = float(self.x_grid[0]), float(self.x_grid[-1])
+        start = x0 if not self._restart_needs(req) else float(req.restart_x)
+        end = self._stop_end(req.stop_x)
+        length = max((x1 if end is None else end) - start, 1.0) * len(self.speeds_kmh)
+        return (self._group(req) if self.batchable(req) else None), length
+
+    def _group(self, req: EvalRequest) -> bytes:
+        """The key of the batched loop a Jacobian column runs in (incumbent, restart, stop)."""
+        h = hashlib.sha256(np.ascontiguousarray(req.incumbent, dtype=float).tobytes())
+        h.update(np.float64(req.restart_x).tobytes())
+        h.update(np.float64(np.nan if req.stop_x is None else req.stop_x).tobytes())
+        return h.digest()
+
     def batch(self, requests: list[EvalRequest]) -> list[ForwardResult]:
         """Results of ``requests`` in their order. The Jacobian columns (:meth:`batchable`)
         that share an incumbent, a restart point and a stop point run together: their static
@@ -350,10 +370,7 @@ class CatenaryForward:
             if not self.batchable(req):
                 out[j] = self._single(req)
                 continue
-            h = hashlib.sha256(np.ascontiguousarray(req.incumbent, dtype=float).tobytes())
-            h.update(np.float64(req.restart_x).tobytes())
-            h.update(np.float64(np.nan if req.stop_x is None else req.stop_x).tobytes())
-            groups.setdefault(h.digest(), []).append(j)
+            groups.setdefault(self._group(req), []).append(j)
         for idx in groups.values():
             for j, res in zip(idx, self._columns([requests[j] for j in idx]), strict=True):
                 out[j] = res
@@ -414,17 +431,7 @@ class CatenaryForward:
         end = stop_x + STOP_GUARD_M
         return end if end < float(self.x_grid[-1]) - 1.0 else None
 
-    def _key(
-        self, incumbent_full: np.ndarray, restart_x: float, float64: bool, speed_kmh=None, g=None
-    ) -> bytes:
-        h = hashlib.sha256(np.ascontiguousarray(incumbent_full, dtype=float).tobytes())
-        if g is not None and np.any(g):
-            h.update(b"globals" + np.ascontiguousarray(g, dtype=float).tobytes())
-        h.update(np.float64(restart_x).tobytes())
-        h.update(b"f64" if float64 else b"f32")
-        if speed_kmh is not None:
-            h.update(np.float64(speed_kmh).tobytes())
-        return h.digest()
+    _key = staticmethod(restart_key)  # incumbent, restart point, precision, speed, globals
 
     def force(self, ds: xr.Dataset, x_grid: np.ndarray | None = None) -> np.ndarray:
         """Filtered contact force of a run on ``x_grid`` (default: the case speed's, N)."""

@@ -10,6 +10,7 @@ states are the same bits wherever they are computed, so the candidates' results 
 
 from __future__ import annotations
 
+import hashlib
 import pickle
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -19,7 +20,7 @@ import xarray as xr
 
 from fem.dynamic_state import DynamicState
 
-__all__ = ["RestartBase", "RestartStore", "history_of"]
+__all__ = ["RestartBase", "RestartStore", "history_of", "restart_key"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,21 @@ class RestartBase:
         return int(self.state.step) + 1
 
 
+def restart_key(
+    incumbent_full: np.ndarray, restart_x: float, float64: bool, speed_kmh=None, g=None
+) -> bytes:
+    """The key of an incumbent's state: its geometry (m), global deviations ``g`` (1), the
+    restart point (m), the precision of the rows and the speed (km/h; None: the case's)."""
+    h = hashlib.sha256(np.ascontiguousarray(incumbent_full, dtype=float).tobytes())
+    if g is not None and np.any(g):
+        h.update(b"globals" + np.ascontiguousarray(g, dtype=float).tobytes())
+    h.update(np.float64(restart_x).tobytes())
+    h.update(b"f64" if float64 else b"f32")
+    if speed_kmh is not None:
+        h.update(np.float64(speed_kmh).tobytes())
+    return h.digest()
+
+
 def history_of(run: xr.Dataset, n_samples: int | None = None) -> xr.Dataset:
     """The per-step variables of ``run`` a restart prepends (the filtered force is recomputed;
     the result's other variables are dropped), the first ``n_samples`` of them (all: None)."""
@@ -53,8 +69,8 @@ def history_of(run: xr.Dataset, n_samples: int | None = None) -> xr.Dataset:
 class RestartStore:
     """Restart bases by key (bytes), least recently used dropped past ``capacity`` entries."""
 
-    def __init__(self, capacity: int = 64):
-        self.capacity = int(capacity)
+    def __init__(self, capacity: int = 4):
+        self.base_capacity = self.capacity = int(capacity)
         self._items: OrderedDict[bytes, RestartBase] = OrderedDict()
 
     def __contains__(self, key: bytes) -> bool:
@@ -76,8 +92,9 @@ class RestartStore:
             self._items.popitem(last=False)
 
     def reserve(self, n: int) -> None:
-        """Keep at least ``n`` entries (a batch's restart points must all stay)."""
-        self.capacity = max(self.capacity, int(n))
+        """Keep at least ``n`` entries until the next call (a batch's restart points must all
+        stay; then the store shrinks back towards its base capacity)."""
+        self.capacity = max(self.base_capacity, int(n))
 
     def share(self, keys) -> dict[bytes, RestartBase]:
         """The bases of ``keys`` to send to another process: the bases of one run share one

@@ -103,7 +103,8 @@ def make_counting_forward(**kwargs):
 
 
 @pytest.mark.mpi
-def test_mpi_ranks_take_the_incumbent_states_from_rank_0(tmp_path_factory, request):
+@pytest.mark.parametrize("ownership", ["round-robin", "planned"])
+def test_mpi_ranks_take_the_incumbent_states_from_rank_0(tmp_path_factory, request, ownership):
     from catenary.cli import main
     from inverse.mpi_evaluator import ForwardFactory, mpi_evaluator
 
@@ -123,7 +124,7 @@ def test_mpi_ranks_take_the_incumbent_states_from_rank_0(tmp_path_factory, reque
     factory = ForwardFactory(target, {"spec": spec, "names": names})
     _BUILT.clear()
     pooled = None
-    with mpi_evaluator(comm, factory) as ev:
+    with mpi_evaluator(comm, factory, ownership=ownership) as ev:
         if ev is not None:
             pooled = ev.map(reqs)
             if comm.size > 1:

@@ -302,8 +302,8 @@ def project_costs(base: dict, ranks, t_msg: float | None = None) -> None:
             return statistics.median(hints[x])
         return x_end - (base["x_start"] if x is None else x)
 
-    print("ranks  columns per rank  iteration (s) and efficiency: planned (MPIEvaluator with "
-          "the forward's cost hints) | round-robin | blocked")  # fmt: skip
+    print("ranks  columns per rank  iteration (s) and efficiency: planned (MPIEvaluator "
+          "ownership='planned': the forward's cost hints) | round-robin | blocked")  # fmt: skip
     for n in ranks:
         msg = t_msg if n > 1 else 0.0
         row = [projected(model, xs, n, t_fixed, msg, how, hint)[0]

@@ -149,29 +149,14 @@ def test_calibration_over_seeds():
     assert np.mean(accepted) >= 0.8
 
 
-def _exchanged_pair(noise_std: float = 0.05):
-    """(x, problem, truth) of the SwapToy pair, whose exchanged labelling is a local minimum
-    (chi2 17.1 for 55 points with the record's noise std stated as 0.5 N, 1709 with 0.05 N)."""
+def _exchanged_pair():
+    """(x, problem, truth) of the SwapToy pair, whose exchanged labelling is a local minimum."""
     x = model_grid(80.0)
     truth = np.array([0.015, -0.010])
     obs = RecordObservation(
-        "ref", x, x, SwapToy(x).force(truth), (5.0, 75.0), SPEED, DT, noise_std, None,
-        estimate=(),
-    )  # fmt: skip
+        "ref", x, x, SwapToy(x).force(truth), (5.0, 75.0), SPEED, DT, 0.5, None, estimate=()
+    )
     return x, GNProblem(pair_parameters(), ObservationSet([obs])), truth
-
-
-def test_no_swap_round_where_the_data_fit_within_their_noise():
-    # the exchanged minimum fits a record stated to have 0.5 N of noise (chi2 17.1 for 55
-    # points, below its 99.9 % quantile of 93): no swap round is run there
-    x, prob, truth = _exchanged_pair(noise_std=0.5)
-    res = identify_gn(
-        prob, SerialEvaluator(SwapToy(x)), theta0=truth[::-1].copy(),
-        config=toy_config(max_swap_rounds=3),
-    )  # fmt: skip
-    assert res.windows[0].swap_trials == 0
-    assert np.abs(res.theta - truth).max() > 0.02
-    assert 5.0 < res.fit.chi2[0] < 93.0
 
 
 @pytest.mark.parametrize("swap", [False, True])

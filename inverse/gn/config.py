@@ -20,9 +20,8 @@ __all__ = ["GN_REVISION", "USER_OPTIONS", "GNConfig", "options_help"]
 # the multistart trigger looks at each data block's chi2, not at chi2 pooled over all blocks;
 # 8: Broyden updates of the Jacobian between fresh ones (jacobian_updates), no Jacobian after a
 # multistart descent's last step; 9: a step that would cross a bound fixes that variable at the
-# bound and solves the others again (it was clipped); 10: no swap round after a descent that
-# stalled where every block fits within its noise quantile, and a variable at a bound keeps
-# its Gauss-Newton variance and correlations in the posterior
+# bound and solves the others again (it was clipped); 10: a variable at a bound keeps its
+# Gauss-Newton variance and correlations in the posterior (it was held, uncorrelated)
 GN_REVISION = 10
 
 

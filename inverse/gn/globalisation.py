@@ -179,26 +179,12 @@ class Globalisation(Descent):
         quantile keeps a small block (4 survey points: chi2/n > 2 by noise alone 9 % of the
         time) from starting multistarts on noise.
         """
-        return any(
-            chi2 > self.cfg.multistart_chi2 * n and chi2 > limit
-            for n, chi2, limit in self._block_chi2(s)
-        )
-
-    def fits(self, s: State) -> bool:
-        """Whether every residual block, and all data pooled, has chi2 within its 99.9 %
-        quantile under noise alone. A swap then cannot gain more than the noise: the swapped
-        state, unrefitted, would have to fit better than data that already fit (ca220-small
-        span 3 seed 1: the swap round at the solution, Phi 124 for 106 points, raised Phi by
-        5300 at least in each of its 36 runs)."""
-        return all(chi2 <= limit for _, chi2, limit in self._block_chi2(s))
-
-    def _block_chi2(self, s: State) -> list[tuple[int, float, float]]:
-        """(points, chi2, its 99.9 % quantile under noise alone) per block, then pooled."""
         obs = self.p.observations
         r2 = s.residual_w**2
-        out = []
-        for b in [*obs.block_slices, slice(0, obs.n_data)]:
+        slices = [*obs.block_slices, slice(0, obs.n_data)]
+        for b in slices:
             n = b.stop - b.start
-            if n:
-                out.append((n, float(r2[b].sum()), float(chi2_dist.ppf(0.999, n))))
-        return out
+            chi2 = float(r2[b].sum())
+            if n and chi2 > self.cfg.multistart_chi2 * n and chi2 > chi2_dist.ppf(0.999, n):
+                return True
+        return False

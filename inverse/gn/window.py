@@ -77,9 +77,7 @@ class Window(Globalisation, WindowPosterior):
             # a descent that used its steps while the data are still misfit is crawling in a
             # wrong basin (twin wires exchanged): that is what the swaps are for
             crawling = reason == "max_iterations" and self.misfits(s)
-            # a descent that stalled where the data fit has nothing for the swaps to gain
-            stalled_misfit = reason != "max_iterations" and not self.fits(s)
-            if not (swap_rounds < cfg.max_swap_rounds and (stalled_misfit or crawling)):
+            if not (swap_rounds < cfg.max_swap_rounds and (reason != "max_iterations" or crawling)):
                 break
             swap_rounds += 1
             with self.ev.in_phase("swaps"):

@@ -14,6 +14,7 @@ from __future__ import annotations
 from numba import njit
 
 from fem.kernel_algebra import solve_dense
+from fem.kernel_stages import finish_forces, update_active_set
 
 __all__ = ["solve_active_reduced"]
 
@@ -99,43 +100,10 @@ def solve_active_reduced(droppers, panto, state, pred, flex, lo, m, max_iter, sy
         solve_dense(A, rhs, na)
         for r in range(na):
             F[unknown[r]] = rhs[r]
-        # check the laws with these forces (zero forces add nothing)
-        changed = False
-        total = F[0] + F[1]
-        if integrated:
-            for w in range(2):
-                pen = (base0 if w == 0 else base1) + gain * total - G[w, 0] * F[0] - G[w, 1] * F[1]
-                for k in range(m):
-                    if F[2 + k] != 0.0:
-                        pen -= Gdc[k, w] * F[2 + k]
-                if act[w] and F[w] < 0.0:
-                    act[w] = 0
-                    changed = True
-                elif (not act[w]) and pen > 0.0:
-                    act[w] = 1
-                    changed = True
-        for k in range(m):
-            a = 2 + k
-            e = e_s[lo + k] + pred.dropper[k] + Gdc[k, 0] * F[0] + Gdc[k, 1] * F[1]
-            for k2 in range(m):
-                if F[2 + k2] != 0.0:
-                    e += Gdd[lo + k, lo + k2] * F[2 + k2]
-            if act[a] and e > 0.0:
-                act[a] = 0
-                changed = True
-            elif (not act[a]) and e < 0.0:
-                act[a] = 1
-                changed = True
-        if not changed:
+        if not update_active_set(droppers, panto, pred, flex, lo, m, sys):
             break
         if it >= max_iter:
             failed = 1
             break
-    if integrated:
-        for w in range(2):
-            if not act[w]:
-                F[w] = 0.0
-    for k in range(m):
-        if not act[2 + k]:
-            F[2 + k] = c_off[lo + k]
+    finish_forces(droppers, panto, lo, m, sys)
     return it, failed

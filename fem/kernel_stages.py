@@ -340,44 +340,69 @@ def solve_active_set(droppers, panto, state, point, pred, flex, lo, m, max_iter,
         for a in range(nu):
             F[a] = rhs[a]
         solve_dense(A, F, nu)
-        # check the laws with these forces
-        changed = False
-        total = F[0] + F[1]
-        if integrated:
-            for w in range(2):
-                pen = (base0 if w == 0 else base1) + gain * total - G[w, 0] * F[0] - G[w, 1] * F[1]
-                for k in range(m):
-                    pen -= Gdc[k, w] * F[2 + k]
-                if act[w] and F[w] < 0.0:
-                    act[w] = 0
-                    changed = True
-                elif (not act[w]) and pen > 0.0:
-                    act[w] = 1
-                    changed = True
-        for k in range(m):
-            a = 2 + k
-            e = e_s[lo + k] + pred.dropper[k] + Gdc[k, 0] * F[0] + Gdc[k, 1] * F[1]
-            for k2 in range(m):
-                e += Gdd[lo + k, lo + k2] * F[2 + k2]
-            if act[a] and e > 0.0:
-                act[a] = 0
-                changed = True
-            elif (not act[a]) and e < 0.0:
-                act[a] = 1
-                changed = True
-        if not changed:
+        if not update_active_set(droppers, panto, pred, flex, lo, m, sys):
             break
         if it >= max_iter:
             failed = 1
             break
-    if integrated:
+    finish_forces(droppers, panto, lo, m, sys)
+    return it, failed
+
+
+@njit(cache=True)
+def update_active_set(droppers, panto, pred, flex, lo, m, sys):
+    """Check the laws with the forces in ``sys.force`` and update ``sys.active``: a contact in
+    tension (F < 0) opens, an open one whose gap closes (penetration > 0) closes; a slack
+    dropper whose elongation turns positive goes taut, a taut one whose elongation turns
+    negative goes slack. Returns whether any changed (the active-set solves' one law check)."""
+    F = sys.force
+    act = sys.active
+    G = flex.contact
+    Gdc = flex.dropper_contact
+    Gdd = droppers.flexibility
+    e_s = droppers.elongation_static
+    gain = pred.panto_gain[0]
+    changed = False
+    total = F[0] + F[1]
+    if panto.integrated:
+        for w in range(2):
+            base = pred.gap_free[0] if w == 0 else pred.gap_free[1]
+            pen = base + gain * total - G[w, 0] * F[0] - G[w, 1] * F[1]
+            for k in range(m):
+                pen -= Gdc[k, w] * F[2 + k]
+            if act[w] and F[w] < 0.0:
+                act[w] = 0
+                changed = True
+            elif (not act[w]) and pen > 0.0:
+                act[w] = 1
+                changed = True
+    for k in range(m):
+        a = 2 + k
+        e = e_s[lo + k] + pred.dropper[k] + Gdc[k, 0] * F[0] + Gdc[k, 1] * F[1]
+        for k2 in range(m):
+            e += Gdd[lo + k, lo + k2] * F[2 + k2]
+        if act[a] and e > 0.0:
+            act[a] = 0
+            changed = True
+        elif (not act[a]) and e < 0.0:
+            act[a] = 1
+            changed = True
+    return changed
+
+
+@njit(cache=True)
+def finish_forces(droppers, panto, lo, m, sys):
+    """The known forces of the final active set: 0 (N) at an open contact, ``force_off`` at a
+    taut dropper (its slack correction)."""
+    F = sys.force
+    act = sys.active
+    if panto.integrated:
         for w in range(2):
             if not act[w]:
                 F[w] = 0.0
     for k in range(m):
         if not act[2 + k]:
-            F[2 + k] = c_off[lo + k]
-    return it, failed
+            F[2 + k] = droppers.force_off[lo + k]
 
 
 @njit(cache=True, fastmath=True)

@@ -111,6 +111,15 @@ def small():
     return small_model()
 
 
+@pytest.fixture(scope="session")
+def dense(tmp_path_factory):
+    """ca220-small on a 2 m mesh with its complete modal basis (tests/support/dense_small.py);
+    the dense eigenpairs are solved once per run and read by every process."""
+    from tests.support.dense_small import dense_small
+
+    return dense_small(built_once(tmp_path_factory, "dense-small", dense_small))
+
+
 # a small finite-element identification: ca220-small, span 3's 16 droppers, modes below 20 Hz
 FE_F_MAX_HZ = 20.0
 FE_TINY_CONFIG = {

@@ -12,7 +12,6 @@ from mpi4py import MPI
 from fem.dynamics import simulate, simulate_batch
 from fem.run_settings import RunSettings
 from fem.static import solve_static, zero_deviations
-from tests.support.dense_small import dense_small
 
 X_END = 112.0  # m: from mast 2 into span 3, past mast 3 (95 m)
 RESTART = 80.0  # m: 20 m before span 3's droppers (from 99.5 m)
@@ -20,10 +19,10 @@ SETTINGS = RunSettings(float32_rows=False, x_end=X_END)
 
 
 @pytest.fixture(scope="module")
-def batch():
+def batch(dense):
     """Incumbent run saved at RESTART and four candidates changing span 3's droppers: 0.2 mm
     (a Jacobian column), -20 mm, +30 mm, and an alternating +30 / -20 mm pattern."""
-    small = dense_small()
+    small = dense
     m = small.model
     span3 = np.asarray(m.mesh.dropper_span) == 3
     alternating = np.where(np.arange(span3.size) % 2 == 0, 0.03, -0.02)

@@ -20,16 +20,15 @@ from fem.errors import UserError
 from fem.reference_integrator import simulate_reference
 from fem.run_settings import RunSettings
 from fem.static import solve_static, zero_deviations
-from tests.support.dense_small import dense_small
 
 X_END = 112.0  # m: from mast 2 (40 m) into span 3, past mast 3 (95 m, start of the sector)
 RUN = RunSettings(x_end=X_END)
 
 
 @pytest.fixture(scope="module")
-def small():
+def small(dense):
     """ca220-small on a 2 m mesh with its complete modal basis (tests/support/dense_small.py)."""
-    return dense_small()
+    return dense
 
 
 @pytest.fixture(scope="module")

@@ -33,14 +33,14 @@ from fem.dynamic_state import DynamicState
 from fem.dynamics import simulate
 from fem.errors import UserError
 from fem.run_settings import RunSettings
-from tests.support.dense_small import RUNS, X_END, dense_small, run_outputs
+from tests.support.dense_small import RUNS, X_END, run_outputs
 
 DATA = Path(__file__).resolve().parent / "data"
 
 
 @pytest.fixture(scope="module")
-def small():
-    return dense_small()
+def small(dense):
+    return dense
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,6 @@ from fem.dynamics import simulate, simulate_batch
 from fem.run_settings import RunSettings
 from fem.speed_profile import SpeedProfile, read_speed_profile
 from tests.support.dense_small import OUTPUTS as DENSE_OUTPUTS
-from tests.support.dense_small import dense_small
 
 X_END = 112.0  # m: from mast 2 (40 m) into span 3
 RESTART = 80.0  # m
@@ -27,8 +26,8 @@ OUTPUTS = ("contact_force", *DENSE_OUTPUTS)  # the raw force, then what dense ru
 
 
 @pytest.fixture(scope="module")
-def small():
-    return dense_small()
+def small(dense):
+    return dense
 
 
 def _equal(a, b) -> None:

@@ -3,7 +3,9 @@
 
 from __future__ import annotations
 
+import os
 import types
+from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
@@ -32,8 +34,16 @@ OUTPUTS = (
 )
 
 
-def dense_small():
-    """ca220-small on a 2 m mesh with its complete modal basis (dense eigh, 2151 DOFs)."""
+BASIS_FILE = "dense-basis.npy"
+
+
+def dense_small(folder: Path | None = None):
+    """ca220-small on a 2 m mesh with its complete modal basis (dense eigh, 2151 DOFs).
+
+    With ``folder``, the eigenpairs (about 10 s of CPU) are read from ``folder/dense-basis.npy``
+    when a process wrote them there before, else solved and written: one solve per test run,
+    the same bits in every process that reads them.
+    """
     from fem.assembly import linearised_operators
     from fem.case import load_case
     from fem.model import discretize
@@ -44,7 +54,17 @@ def dense_small():
     design = form_find(model, MPI.COMM_SELF)
     static = solve_static(model, design, None, MPI.COMM_SELF)
     K, M = linearised_operators(model, static)
-    lam, V = sla.eigh(K.toarray(), M.toarray())
+    stored = None if folder is None else folder / BASIS_FILE
+    if stored is not None and stored.exists():
+        pairs = np.load(stored)
+        lam, V = pairs[0], pairs[1:]
+    else:
+        lam, V = sla.eigh(K.toarray(), M.toarray())
+        if stored is not None:
+            tmp = stored.with_suffix(f".{os.getpid()}.tmp")
+            with open(tmp, "wb") as f:
+                np.save(f, np.vstack([lam[None, :], V]))
+            os.replace(tmp, stored)
     rows = model.dynamic_dofs()
     basis = types.SimpleNamespace(
         frequency_hz=np.sqrt(np.maximum(lam, 0.0)) / (2 * np.pi),

@@ -95,23 +95,29 @@ def _one_line_error(argv) -> str:
     return lines[0]
 
 
-def test_records_of_two_geometries_at_one_speed_are_refused(records, second_reference):
-    d, common, refs, _ = records
-    other = d / "seed4.nc"  # another geometry (seed 4) at 192 km/h, in the same basis cache
+def test_records_of_two_geometries_at_one_speed_are_refused(
+    fe_reference, second_reference, tmp_path
+):
+    """Seed 3 and seed 4 at the case speed (192 km/h): refused before any simulation."""
+    _, cache, ref = fe_reference
+    run192, other = tmp_path / "run192.nc", tmp_path / "seed4.nc"
+    shutil.copy(ref, run192)
     shutil.copy(second_reference, other)
+    common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache)]
     line = _one_line_error(
         ["identify", "ca220-small", "--algorithm", "GN", "--spans", "3:3", "--reference",
-         str(refs[192]), "--reference", str(other), "--out", str(d / "x.nc"), *common]
+         str(run192), "--reference", str(other), "--out", str(tmp_path / "x.nc"), *common]
     )  # fmt: skip
     for w in ("--reference", "seed4.nc", "run192.nc", "same speed", "geometr"):
         assert w in line, line
 
 
-def test_spans_outside_the_records_sector_are_refused(records):
-    d, common, refs, _ = records
+def test_spans_outside_the_records_sector_are_refused(fe_reference, tmp_path):
+    _, cache, ref = fe_reference
+    common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache)]
     line = _one_line_error(
         ["identify", "ca220-small", "--algorithm", "GN", "--spans", "2:3", "--reference",
-         str(refs[160]), "--out", str(d / "x.nc"), *common]
+         str(ref), "--out", str(tmp_path / "x.nc"), *common]
     )  # fmt: skip
-    for w in ("run160.nc", "spans 2..3", "sector"):
+    for w in (ref.name, "spans 2..3", "sector"):
         assert w in line, line

@@ -4,15 +4,34 @@ from __future__ import annotations
 
 import numpy as np
 
+import inverse.record_observation
 from common.lowpass import lowpass
 from inverse.evaluator import ForwardResult
+from inverse.force_residual import filter_noise
 from inverse.gn.continuation import low_passed_observations
 from inverse.record_observation import RecordObservation
 from inverse.residuals import ObservationSet
 from tests.support.gn_toys import DT, SPEED, butter_lowpass, model_grid
 
 
-def test_low_passed_record_has_the_noise_of_the_composed_filter():
+def _filter_noise_once_per_response(monkeypatch) -> None:
+    """Records rebuilt for each noise draw measure their filter's autocorrelation once per
+    impulse response (the same filters every draw): the same bits, without the ~50 ms each."""
+    seen = {}
+
+    def once(filt, dt, n_buffer=8192):
+        delta = np.zeros(n_buffer)
+        delta[n_buffer // 2] = 1.0
+        key = (np.asarray(filt(delta, dt), dtype=float).tobytes(), float(dt), n_buffer)
+        if key not in seen:
+            seen[key] = filter_noise(filt, dt, n_buffer)
+        return seen[key]
+
+    monkeypatch.setattr(inverse.record_observation, "filter_noise", once)
+
+
+def test_low_passed_record_has_the_noise_of_the_composed_filter(monkeypatch):
+    _filter_noise_once_per_response(monkeypatch)
     x = model_grid(160.0)
     clean = 140.0 + 20.0 * np.sin(x / 3.0) + 5.0 * np.sin(x / 0.4)
     rng = np.random.default_rng(3)

@@ -142,7 +142,7 @@ def test_bad_calibrate_on_the_command_line_is_one_line(tmp_path):
 
 
 @pytest.mark.slow
-def test_calibrated_head_mass_comes_back_within_two_sigma(tmp_path, capsys):
+def test_calibrated_head_mass_comes_back_within_two_sigma(tmp_path, capsys, basis_cache):
     """A record made with the head 15 % heavier (force with 2 N raw noise, survey of both
     contact wires at every dropper, 1 mm), identified with the standard case (measured:
     8.1888 +- 0.0027 kg for 8.188 kg, droppers 0.27 mm RMS, 116 simulations)."""
@@ -154,7 +154,7 @@ def test_calibrated_head_mass_comes_back_within_two_sigma(tmp_path, capsys):
     assert heavy != src
     case = tmp_path / "heavy.toml"
     case.write_text(heavy)
-    cache = tmp_path / "cache"
+    cache = basis_cache  # content-addressed: the heavy case gets its own basis if it needs one
     ref = tmp_path / "ref.nc"
     common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache)]
     # seed 1 (seed 3, 7.6 % contact loss with the heavy head, stalls at force chi2/nu 63)

@@ -21,10 +21,11 @@ from problem.spec import ForwardSpec, IdentificationSpec, Observation
 pytestmark = pytest.mark.mpi
 
 
-def test_fe_batch_on_ranks_equals_serial(tmp_path_factory):
+def test_fe_batch_on_ranks_equals_serial(tmp_path_factory, request):
     comm = MPI.COMM_WORLD
     base = comm.bcast(str(tmp_path_factory.mktemp("fe-mpi")) if comm.rank == 0 else None)
-    cache = f"{base}/cache"
+    # one process: the run's shared basis cache; under mpirun each rank's base folder differs
+    cache = str(request.getfixturevalue("basis_cache")) if comm.size == 1 else f"{base}/cache"
     ref = f"{base}/reference.nc"  # synth runs collectively; rank 0 writes it
     argv = ["synth", "ca220-small", "--seed", "2", "--dropper-spans", "3:3", "--f-max", "20"]
     assert main([*argv, "--cache-dir", cache, "--out", ref]) == 0

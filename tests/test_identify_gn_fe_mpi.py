@@ -20,10 +20,12 @@ from tests.conftest import FE_F_MAX_HZ
 pytestmark = [pytest.mark.mpi, pytest.mark.slow]
 
 
-def test_gn_on_two_ranks_equals_serial(tmp_path_factory):
+def test_gn_on_two_ranks_equals_serial(tmp_path_factory, request):
     comm = MPI.COMM_WORLD
     base = comm.bcast(str(tmp_path_factory.mktemp("gn-mpi")) if comm.rank == 0 else None)
-    common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", f"{base}/cache"]
+    # one process: the run's shared basis cache; under mpirun each rank's base folder differs
+    cache = str(request.getfixturevalue("basis_cache")) if comm.size == 1 else f"{base}/cache"
+    common = ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", cache]
     ref = f"{base}/ref.nc"
     argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3", "--noise-std", "2"]
     argv += ["--survey", "droppers", "--survey-std", "1e-3", "--out", ref, *common]

@@ -35,10 +35,10 @@ def _csv(path, x, force, every: int = 1, extra: str = "") -> None:
 
 
 @pytest.fixture(scope="module")
-def forms(tmp_path_factory):
+def forms(tmp_path_factory, basis_cache):
     """(folder, basis cache, {form: record file}) of one synthetic record in four forms."""
     d = tmp_path_factory.mktemp("reference-forms")
-    cache = d / "cache"
+    cache = basis_cache
     ref = d / "nc_filtered.nc"
     argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3", "--noise-std", "2"]
     argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", str(cache), "--out", str(ref)]

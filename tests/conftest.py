@@ -168,6 +168,21 @@ def fe_reference(tmp_path_factory, basis_cache):
 
 
 @pytest.fixture(scope="session")
+def fe_tiny_direct(tmp_path_factory, fe_reference):
+    """(result, identify.nc) of the direct serial A4 identification of ``fe_reference``
+    (``FE_TINY_CONFIG``, 9 evaluations), run once per process, the process of its record: the
+    run that the flow, two-rank, deployment and Slurm runs of that budget are compared with."""
+    from inverse.evaluator import SerialEvaluator
+    from problem.identification import build_problem, identify_problem
+
+    _, cache, ref = fe_reference
+    problem = build_problem(fe_spec(cache, ref))
+    out = tmp_path_factory.mktemp("fe-tiny-direct") / "direct.nc"
+    ev = SerialEvaluator(problem.forward_factory.build())
+    return identify_problem(problem, ev, FE_TINY_CONFIG, str(out), max_evaluations=9), out
+
+
+@pytest.fixture(scope="session")
 def second_reference(tmp_path_factory, basis_cache):
     """reference.nc of a second as-built ca220-small (seed 4, span 3 droppers), in the cache of
     ``fe_reference``: synthesised once per run. Serial runs only (not under mpirun)."""

@@ -109,11 +109,9 @@ from tests.test_prefect_crash import _free_port, _stop  # noqa: E402 - one serve
 
 
 @pytest.mark.slow
-def test_deploy_and_run_identify_small(fe_reference, tmp_path):
+def test_deploy_and_run_identify_small(fe_reference, fe_tiny_direct, tmp_path):
     import xarray as xr
 
-    from inverse.evaluator import SerialEvaluator
-    from problem.identification import build_problem, identify_problem
     from tests.conftest import FE_TINY_CONFIG, fe_spec
 
     _, cache, ref = fe_reference
@@ -185,11 +183,7 @@ def test_deploy_and_run_identify_small(fe_reference, tmp_path):
         assert r.returncode == 0 and "Completed" in r.stdout, (
             r.stdout + r.stderr + (tmp_path / "worker.log").read_text()
         )
-        problem = build_problem(spec)
-        direct = identify_problem(
-            problem, SerialEvaluator(problem.forward_factory.build()), FE_TINY_CONFIG,
-            str(tmp_path / "direct.nc"), max_evaluations=9,
-        )  # fmt: skip
+        direct, _ = fe_tiny_direct
         with xr.open_dataset(out) as ds:
             assert ds.attrs["algorithm"] == "A4" and ds.attrs["stop_reason"] == "budget"
             assert ds.sizes["evaluation"] == 9

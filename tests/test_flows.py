@@ -65,12 +65,22 @@ def _serial_identify(tmp_path, problem, config, name="direct.nc", **kw):
     return identify_problem(problem, ev, config, str(tmp_path / name), **kw)
 
 
+@pytest.fixture(scope="module")
+def toy_direct(tmp_path_factory):
+    """The direct serial identification of the toy problem (``FAST``), which the toy flow runs
+    (uninterrupted and retried) must equal bit for bit; run once for both."""
+    from tests.support.toy_factory import toy_problem
+
+    return _serial_identify(tmp_path_factory.mktemp("toy-direct"), toy_problem(), FAST)
+
+
 @pytest.mark.slow
-def test_identify_flow_on_fe_problem_matches_direct_call(harness, fe_reference, tmp_path):
+def test_identify_flow_on_fe_problem_matches_direct_call(
+    harness, fe_reference, fe_tiny_direct, tmp_path
+):
     import xarray as xr
 
     from flows.identify import identify_flow
-    from problem.identification import build_problem
 
     _, cache, ref = fe_reference
     spec = fe_spec(cache, ref)
@@ -80,7 +90,7 @@ def test_identify_flow_on_fe_problem_matches_direct_call(harness, fe_reference, 
     )
     summary = state.result()
     assert sorted(_task_run_names(state)) == ["modal-basis", "prepare-identification", "span-03"]
-    direct = _serial_identify(tmp_path, build_problem(spec), FE_TINY_CONFIG, max_evaluations=9)
+    direct, _ = fe_tiny_direct
     assert summary["stop_reason"] == direct.stop_reason == "budget"
     assert summary["n_evaluations"] == 9 and summary["n_simulated"] == 9
     assert summary["best_error"] == direct.best_error
@@ -95,12 +105,11 @@ def test_identify_flow_on_fe_problem_matches_direct_call(harness, fe_reference, 
         assert list(pr.subproblem_evaluations.values) == [1 + 4 * (i + 1) for i in range(2)]
 
 
-def test_identify_flow_matches_direct_call_on_toy(harness, tmp_path, monkeypatch):
+def test_identify_flow_matches_direct_call_on_toy(harness, toy_direct, tmp_path, monkeypatch):
     import xarray as xr
 
     import flows.identify
     from flows.identify import identify_flow
-    from tests.support.toy_factory import toy_problem
 
     monkeypatch.setattr(flows.identify, "build_problem", _toy_builder())
     monkeypatch.setattr(flows.identify, "modal_basis", lambda spec: {})  # no basis for the toy
@@ -111,7 +120,7 @@ def test_identify_flow_matches_direct_call_on_toy(harness, tmp_path, monkeypatch
     summary = state.result()
     assert sorted(_task_run_names(state)) == ["prepare-identification", "span-02", "span-03",
                                              "span-04"]  # fmt: skip
-    direct = _serial_identify(tmp_path, toy_problem(), FAST)
+    direct = toy_direct
     assert summary["best_error"] == direct.best_error
     assert summary["n_evaluations"] == 50 and summary["n_simulated"] == 50
     assert summary["stop_reason"] == "completed"
@@ -126,12 +135,11 @@ def test_identify_flow_matches_direct_call_on_toy(harness, tmp_path, monkeypatch
         assert np.all(np.diff(pr.subproblem_elapsed.values) >= 0)
 
 
-def test_identify_task_retry_resumes_from_journal(harness, tmp_path, monkeypatch):
+def test_identify_task_retry_resumes_from_journal(harness, toy_direct, tmp_path, monkeypatch):
     """The forward raises once inside span 3's work unit; the unit's task retry starts from the
     unit's initial state, replays the journal and ends at the uninterrupted answer."""
     import flows.identify
     from flows.identify import identify_flow
-    from tests.support.toy_factory import toy_problem
 
     marker = tmp_path / "fail-once"
     marker.touch()
@@ -142,7 +150,7 @@ def test_identify_task_retry_resumes_from_journal(harness, tmp_path, monkeypatch
         spec={"forward": {"case": "toy"}}, config=FAST, out=str(tmp_path / "r.nc")
     )
     assert not marker.exists()
-    direct = _serial_identify(tmp_path, toy_problem(), FAST)
+    direct = toy_direct
     assert summary["best_error"] == direct.best_error
     assert summary["best_theta"] == [float(v) for v in direct.best_theta]
     # span 3's first batch (4 evaluations) was journaled before the failing batch
@@ -261,14 +269,12 @@ def test_worker_side_modules_do_not_import_prefect_or_initialise_petsc():
 
 
 @pytest.mark.slow
-def test_run_mpi_two_ranks_matches_serial(fe_reference, tmp_path):
+def test_run_mpi_two_ranks_matches_serial(fe_reference, fe_tiny_direct, tmp_path):
     """``mpirun -n 2 python -m flows.run_mpi identify``: rank 0 runs the Prefect flow (ephemeral)
     on the FE problem, rank 1 evaluates; the result equals the serial direct call bit for bit."""
     import json
 
     import xarray as xr
-
-    from problem.identification import build_problem
 
     _, cache, ref = fe_reference
     spec = fe_spec(cache, ref)
@@ -289,7 +295,7 @@ def test_run_mpi_two_ranks_matches_serial(fe_reference, tmp_path):
     assert r.returncode == 0, r.stdout + r.stderr
     assert '"state": "COMPLETED"' in r.stdout
     assert "on 2 worker(s)" in r.stdout + r.stderr
-    direct = _serial_identify(tmp_path, build_problem(spec), FE_TINY_CONFIG, max_evaluations=9)
+    direct, _ = fe_tiny_direct
     # other processes (mpirun ranks): equal to 1e-9 m and 1e-9 relative in ErrorFc (their BLAS
     # reductions may round differently: measured 4e-13 m at most)
     with xr.open_dataset(out) as ds:

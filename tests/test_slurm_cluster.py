@@ -192,13 +192,11 @@ def test_failed_job_exit_code_and_log_tail(tmp_path):
 
 @needs_slurm
 @pytest.mark.slow
-def test_identify_deployment_on_slurm_equals_direct_run(fe_reference, tmp_path):
+def test_identify_deployment_on_slurm_equals_direct_run(fe_reference, fe_tiny_direct, tmp_path):
     """A deployment of ``identify`` (the finite-element problem, ca220-small, small budget) on
     the Slurm pool (deploy/slurm/base-job-template.json) with ``ntasks = 2``: the worker submits
     the job, srun starts rank 0 (the flow) and rank 1 (BO evaluations), the run completes and
-    its result equals the direct one-process run."""
-    import json
-
+    its result equals the direct one-process run (``fe_tiny_direct``, the same budget)."""
     import numpy as np
     import xarray as xr
 
@@ -230,15 +228,7 @@ def test_identify_deployment_on_slurm_equals_direct_run(fe_reference, tmp_path):
     assert f"job {job_id} ended with exit code 0" in worker_log
     job_log = (ROOT / "out" / "slurm" / f"catenary-test-identify-{job_id}.out").read_text()
     assert "on 2 worker(s)" in job_log, job_log  # both ranks evaluated the batches
-    direct_out = tmp_path / "direct.nc"
-    env = dict(os.environ, PREFECT_HOME=str(tmp_path / "direct-home"))
-    env.pop("PREFECT_API_URL", None)
-    direct = {**params, "out": str(direct_out)}
-    r = subprocess.run(
-        [sys.executable, "-m", "flows.run_mpi", "identify", "--params", json.dumps(direct)],
-        cwd=ROOT, env=env, capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert r.returncode == 0, r.stdout + r.stderr
+    _, direct_out = fe_tiny_direct
     with xr.open_dataset(out) as ds, xr.open_dataset(direct_out) as dr:
         assert ds.sizes["evaluation"] == dr.sizes["evaluation"] == 9
         # other processes: equal to 1e-9 (BLAS reductions may round differently)

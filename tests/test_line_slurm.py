@@ -8,12 +8,12 @@ from __future__ import annotations
 import json
 import re
 import sys
-import time
 
 import numpy as np
 import pytest
 import xarray as xr
 
+from tests.support.waiting import wait_for
 from tests.test_slurm_cluster import ROOT, needs_slurm, serve_on_slurm_pool, wait_for_free_node
 
 
@@ -41,9 +41,9 @@ def test_line_sections_as_slurm_jobs(two_a4_line, tmp_path):
         r = srv.run(sys.executable, "-m", "flows.run_mpi", "identify-line", "--params",
                     json.dumps(params), timeout=900)  # fmt: skip
         assert '"state": "COMPLETED"' in r.stdout, r.stdout + r.stderr + srv.log("worker")
-        deadline = time.monotonic() + 60  # the runs complete before their jobs end
-        while srv.log("worker").count("ended with exit code") < 2 and time.monotonic() < deadline:
-            time.sleep(0.5)
+        # the runs complete before their jobs end: wait for both sbatch --wait reports
+        wait_for(lambda: srv.log("worker"), lambda log: log.count("ended with exit code") >= 2,
+                 timeout=60, what="sbatch --wait to report both jobs' end")  # fmt: skip
     finally:
         srv.close()
     worker_log = srv.log("worker")

@@ -111,6 +111,15 @@ def small():
     return small_model()
 
 
+@pytest.fixture(scope="session")
+def dense(tmp_path_factory):
+    """ca220-small on a 2 m mesh with its complete modal basis (tests/support/dense_small.py);
+    the dense eigenpairs are solved once per run and read by every process."""
+    from tests.support.dense_small import dense_small
+
+    return dense_small(built_once(tmp_path_factory, "dense-small", dense_small))
+
+
 # a small finite-element identification: ca220-small, span 3's 16 droppers, modes below 20 Hz
 FE_F_MAX_HZ = 20.0
 FE_TINY_CONFIG = {
@@ -156,6 +165,21 @@ def fe_reference(tmp_path_factory, basis_cache):
     cache = d / "cache" if MPI.COMM_WORLD.Get_size() > 1 else basis_cache
     _synth_fe_reference(d, cache)
     return d, cache, d / "reference.nc"
+
+
+@pytest.fixture(scope="session")
+def fe_tiny_direct(tmp_path_factory, fe_reference):
+    """(result, identify.nc) of the direct serial A4 identification of ``fe_reference``
+    (``FE_TINY_CONFIG``, 9 evaluations), run once per process, the process of its record: the
+    run that the flow, two-rank, deployment and Slurm runs of that budget are compared with."""
+    from inverse.evaluator import SerialEvaluator
+    from problem.identification import build_problem, identify_problem
+
+    _, cache, ref = fe_reference
+    problem = build_problem(fe_spec(cache, ref))
+    out = tmp_path_factory.mktemp("fe-tiny-direct") / "direct.nc"
+    ev = SerialEvaluator(problem.forward_factory.build())
+    return identify_problem(problem, ev, FE_TINY_CONFIG, str(out), max_evaluations=9), out
 
 
 @pytest.fixture(scope="session")

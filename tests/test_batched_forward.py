@@ -13,7 +13,8 @@ import pytest
 from mpi4py import MPI
 
 from inverse.evaluator import EvalRequest, SerialEvaluator
-from tests.conftest import FE_F_MAX_HZ, fe_spec
+from tests.conftest import fe_spec
+from tests.support.mpi_reference import seed3_record_on_ranks
 
 RESTART = 80.0  # m: 15 m before span 3 (mast 3 at 95 m)
 STEP = 2e-4  # m: the Jacobian's finite-difference step
@@ -95,7 +96,6 @@ def test_stopped_columns_batch_together(forward):
 
 @pytest.mark.mpi
 def test_mpi_pool_gives_the_serial_columns(tmp_path_factory, request):
-    from catenary.cli import main
     from inverse.mpi_evaluator import ForwardFactory, mpi_evaluator
     from problem.forward import make_forward
 
@@ -103,12 +103,7 @@ def test_mpi_pool_gives_the_serial_columns(tmp_path_factory, request):
     if comm.size == 1:  # the same record as fe_reference's
         _folder, cache, ref = request.getfixturevalue("fe_reference")
     else:
-        base = comm.bcast(str(tmp_path_factory.mktemp("batch-mpi")) if comm.rank == 0 else None)
-        cache, ref = f"{base}/cache", f"{base}/ref.nc"
-        argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3"]
-        argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", cache, "--out", ref]
-        assert main(argv) == 0  # collective; rank 0 writes
-        comm.barrier()
+        cache, ref = seed3_record_on_ranks(comm, tmp_path_factory, "batch-mpi")
     spec, names = _setup(cache, ref)
     reqs = _columns(len(names))
     factory = ForwardFactory("problem.forward:make_forward", {"spec": spec, "names": names})

@@ -14,7 +14,8 @@ import pytest
 from mpi4py import MPI
 
 from inverse.evaluator import EvalRequest, SerialEvaluator
-from tests.conftest import FAST_TOY_CONFIG, FE_F_MAX_HZ, fe_spec
+from tests.conftest import FAST_TOY_CONFIG, fe_spec
+from tests.support.mpi_reference import seed3_record_on_ranks
 
 RESTARTS = (70.0, 80.0)  # m: 25 and 15 m before span 3 (mast 3 at 95 m)
 STEP = 2e-4  # m: the Jacobian's finite-difference step
@@ -105,19 +106,13 @@ def make_counting_forward(**kwargs):
 @pytest.mark.mpi
 @pytest.mark.parametrize("ownership", ["round-robin", "planned"])
 def test_mpi_ranks_take_the_incumbent_states_from_rank_0(tmp_path_factory, request, ownership):
-    from catenary.cli import main
     from inverse.mpi_evaluator import ForwardFactory, mpi_evaluator
 
     comm = MPI.COMM_WORLD
     if comm.size == 1:
         spec, names = request.getfixturevalue("spec_names")
     else:  # the same record as fe_reference's
-        base = comm.bcast(str(tmp_path_factory.mktemp("share-mpi")) if comm.rank == 0 else None)
-        cache, ref = f"{base}/cache", f"{base}/ref.nc"
-        argv = ["synth", "ca220-small", "--seed", "3", "--dropper-spans", "3:3"]
-        argv += ["--f-max", str(FE_F_MAX_HZ), "--cache-dir", cache, "--out", ref]
-        assert main(argv) == 0  # collective; rank 0 writes
-        comm.barrier()
+        cache, ref = seed3_record_on_ranks(comm, tmp_path_factory, "share-mpi")
         spec, names = _setup(cache, ref)
     reqs = _requests(len(names))
     target = "tests.test_shared_restarts:make_counting_forward"

@@ -14,7 +14,7 @@ from __future__ import annotations
 from numba import njit
 
 from fem.kernel_algebra import solve_dense
-from fem.kernel_stages import finish_forces, update_active_set
+from fem.kernel_stages import finish_forces, start_active_set, update_active_set
 
 __all__ = ["solve_active_reduced"]
 
@@ -62,10 +62,7 @@ def solve_active_reduced(droppers, panto, state, pred, flex, lo, m, max_iter, sy
     unknown = index[0]
     place = index[1]
     nu = m + 2
-    act[0] = state.contact[0]
-    act[1] = state.contact[1]
-    for k in range(m):
-        act[2 + k] = state.slack[lo + k]
+    start_active_set(state, lo, m, sys)
     it = 0
     failed = 0
     while True:

@@ -296,10 +296,7 @@ def solve_active_set(droppers, panto, state, point, pred, flex, lo, m, max_iter,
     base0 = pred.gap_free[0]
     base1 = pred.gap_free[1]
     nu = m + 2
-    act[0] = state.contact[0]
-    act[1] = state.contact[1]
-    for k in range(m):
-        act[2 + k] = state.slack[lo + k]
+    start_active_set(state, lo, m, sys)
     it = 0
     failed = 0
     while True:
@@ -347,6 +344,17 @@ def solve_active_set(droppers, panto, state, point, pred, flex, lo, m, max_iter,
             break
     finish_forces(droppers, panto, lo, m, sys)
     return it, failed
+
+
+@njit(cache=True)
+def start_active_set(state, lo, m, sys):
+    """The active set an active-set solve starts from: the previous step's contacts and the
+    monitored droppers' slack state (``sys.active``: 0, 1 contacts, 2 + k droppers)."""
+    act = sys.active
+    act[0] = state.contact[0]
+    act[1] = state.contact[1]
+    for k in range(m):
+        act[2 + k] = state.slack[lo + k]
 
 
 @njit(cache=True)
